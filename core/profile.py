@@ -1,0 +1,380 @@
+"""Profiles: YAML files that say which plugin fills each box of the pipeline, and with what.
+
+A profile maps *instance ids* to a plugin *type* plus *params* (Nav2 style), so two configurations
+of one algorithm can run side by side::
+
+    name: bench
+    extends: base            # another profile, by name or path; mappings merge, lists replace
+    seed: 7
+    clock: simulated         # or wall
+    robot: {length: 0.50, width: 0.30, ...}
+    devices:
+      sim: {type: trench-sim, params: {world: straight-30}}
+      lidar: {type: fake-lidar, params: {sim: sim}}
+    perception:
+      pseudo-laser: {type: pseudo-laser-paper}
+    slam: {type: adaptive, params: {theta_deg: 5}}
+    planner: {type: forward-astar}
+    controllers:
+      tracker: {type: pid-tracker}
+    fusion: {type: proposed}
+    mission: {duration_s: 60}
+
+Loading validates in two passes: the structure (pydantic), then every ``type`` against the plugin
+registry and every ``params`` against that plugin's ``Config``. Errors are :class:`ConfigError`
+naming the file, the key path and what is allowed.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import math
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from trenchbot.core.errors import ConfigError, UnknownPluginError
+from trenchbot.core.messages import Attitude, Transform3D
+from trenchbot.core.plugin import PluginConfig, PluginKind, format_validation_error
+from trenchbot.core.registry import PluginRegistry, default_registry, unknown_name_message
+
+PROFILE_PATH_ENV = "TRENCHBOT_PROFILE_PATH"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Mount(_Strict):
+    """A sensor's pose on the robot, in ``base_link`` (m, degrees)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+    yaw_deg: float = 0.0
+
+    def transform(self) -> Transform3D:
+        att = Attitude(math.radians(self.roll_deg), math.radians(self.pitch_deg), math.radians(self.yaw_deg))
+        return Transform3D(self.x, self.y, self.z, att)
+
+
+def _default_mounts() -> dict[str, Mount]:
+    return {
+        "lidar": Mount(x=0.0, z=0.16),
+        "depth": Mount(x=0.22, z=0.25),
+        "imu": Mount(x=0.0, z=0.06),
+        "ir": Mount(x=0.20, z=0.30),
+        "hd": Mount(x=0.20, z=0.30),
+    }
+
+
+class RobotSpec(_Strict):
+    """Geometry and limits of the crawler. Defaults are the paper's robot (section 3.2, 4)."""
+
+    length: float = Field(0.50, gt=0, description="body length, m")
+    width: float = Field(0.30, gt=0, description="body width, m")
+    body_height: float = Field(0.12, gt=0, description="chassis height, m")
+    top_height: float = Field(0.35, gt=0, description="highest point incl. sensor mast, m")
+    track_width: float = Field(0.25, gt=0, description="distance between track centres, m")
+    mass_kg: float = Field(8.45, gt=0)
+    max_step: float = Field(0.09, ge=0, description="largest climbable step, m")
+    max_slope_deg: float = Field(35.0, gt=0, le=90)
+    max_gap: float = Field(0.25, ge=0)
+    max_linear_speed: float = Field(0.4, gt=0, description="m/s")
+    max_angular_speed: float = Field(1.0, gt=0, description="rad/s")
+    max_linear_accel: float = Field(0.5, gt=0, description="m/s^2")
+    max_angular_accel: float = Field(2.0, gt=0, description="rad/s^2")
+    cruise_speed: float = Field(0.2, gt=0, description="the paper's experiments: 0.2 m/s")
+    cruise_turn_rate: float = Field(0.1, gt=0, description="the paper's experiments: 0.1 rad/s")
+    min_turning_radius: float = Field(0.0, ge=0, description="0 = turns on the spot")
+    sensors: dict[str, Mount] = Field(default_factory=_default_mounts)
+
+    @property
+    def inscribed_radius(self) -> float:
+        return self.width / 2
+
+    @property
+    def circumscribed_radius(self) -> float:
+        return math.hypot(self.length / 2, self.width / 2)
+
+    def mount(self, sensor: str) -> Mount:
+        try:
+            return self.sensors[sensor]
+        except KeyError:
+            raise ConfigError(
+                f"no mount for sensor {sensor!r} (known: {', '.join(sorted(self.sensors))})",
+                key_path="robot.sensors",
+            ) from None
+
+
+class PluginSpec(_Strict):
+    """One plugin instance: its type (the plugin's registered name) and parameters."""
+
+    type: str
+    params: dict[str, Any] = Field(default_factory=dict)
+    enabled: bool = True
+
+
+class MissionSpec(BaseModel):
+    """Mission settings. Plugins that run missions read the extra keys they own."""
+
+    model_config = ConfigDict(extra="allow")
+
+    duration_s: float = Field(60.0, gt=0, description="simulated or wall seconds before the run stops")
+    control_rate_hz: float = Field(10.0, gt=0)
+    stop_when_finished: bool = Field(True, description="stop when every finite device (a log) is done")
+
+
+class LoggingSpec(_Strict):
+    level: Literal["debug", "info", "warning", "error"] = "info"
+    output_dir: str | None = None
+
+
+class Profile(_Strict):
+    """A resolved profile (after ``extends`` and overrides)."""
+
+    name: str
+    description: str = ""
+    seed: int = 0
+    clock: Literal["simulated", "wall"] = "simulated"
+    robot: RobotSpec = Field(default_factory=RobotSpec)
+    devices: dict[str, PluginSpec] = Field(default_factory=dict)
+    perception: dict[str, PluginSpec] = Field(default_factory=dict)
+    slam: PluginSpec | None = None
+    planner: PluginSpec | None = None
+    controllers: dict[str, PluginSpec] = Field(default_factory=dict)
+    fusion: PluginSpec | None = None
+    observers: dict[str, PluginSpec] = Field(default_factory=dict)
+    chassis: str | None = Field(None, description="instance id of the device that drives the tracks")
+    mission: MissionSpec = Field(default_factory=MissionSpec)
+    logging: LoggingSpec = Field(default_factory=LoggingSpec)
+
+    @model_validator(mode="after")
+    def _chassis_is_a_device(self) -> Profile:
+        if self.chassis is not None and self.chassis not in self.devices:
+            raise ValueError(
+                f"chassis {self.chassis!r} is not a device of this profile (devices: {', '.join(self.devices) or 'none'})"
+            )
+        return self
+
+    def instances(self) -> Iterator[tuple[str, PluginKind, PluginSpec]]:
+        """(key path, kind, spec) of every enabled instance, in bring-up order."""
+        for iid, spec in self.devices.items():
+            yield f"devices.{iid}", PluginKind.DEVICE, spec
+        for iid, spec in self.perception.items():
+            yield f"perception.{iid}", PluginKind.PERCEPTION, spec
+        if self.slam is not None:
+            yield "slam", PluginKind.SLAM, self.slam
+        if self.planner is not None:
+            yield "planner", PluginKind.PLANNER, self.planner
+        for iid, spec in self.controllers.items():
+            yield f"controllers.{iid}", PluginKind.CONTROLLER, spec
+        if self.fusion is not None:
+            yield "fusion", PluginKind.FUSION, self.fusion
+        for iid, spec in self.observers.items():
+            yield f"observers.{iid}", PluginKind.OBSERVER, spec
+
+    def resolved_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+
+# --------------------------------------------------------------------------- finding profiles
+
+
+def builtin_profile_dir() -> Path:
+    return Path(str(importlib.resources.files("trenchbot.profiles")))
+
+
+def profile_search_path() -> list[Path]:
+    extra = [Path(p) for p in os.environ.get(PROFILE_PATH_ENV, "").split(os.pathsep) if p]
+    return [*extra, builtin_profile_dir()]
+
+
+def available_profiles() -> dict[str, Path]:
+    """Profile name -> file, earlier search-path entries first."""
+    found: dict[str, Path] = {}
+    for folder in profile_search_path():
+        if folder.is_dir():
+            for file in sorted(folder.glob("*.yaml")):
+                found.setdefault(file.stem, file)
+    return found
+
+
+def find_profile(ref: str, relative_to: Path | None = None) -> Path:
+    """A profile reference is a path to a YAML file, or a name on the profile search path."""
+    candidates = []
+    as_path = Path(ref)
+    if relative_to is not None and not as_path.is_absolute():
+        candidates += [relative_to / as_path, relative_to / f"{ref}.yaml"]
+    candidates.append(as_path)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    known = available_profiles()
+    if ref in known:
+        return known[ref]
+    raise ConfigError(unknown_name_message("profile", ref, known).replace(" plugin", ""), source=ref)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror}", source=str(path)) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{where}invalid YAML: {problem}", source=str(path)) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"a profile must be a mapping, got {type(data).__name__}", source=str(path))
+    return data
+
+
+def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Mappings merge key by key; anything else (lists included) is replaced."""
+    merged = copy.deepcopy(dict(base))
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def load_raw(ref: str | Path, *, _chain: tuple[Path, ...] = ()) -> tuple[dict[str, Any], Path]:
+    """The profile's mapping with its ``extends`` chain merged in (no validation yet)."""
+    path = find_profile(str(ref), _chain[-1].parent if _chain else None).resolve()
+    if path in _chain:
+        cycle = " -> ".join(p.name for p in (*_chain, path))
+        raise ConfigError(f"extends forms a cycle: {cycle}", source=str(path), key_path="extends")
+    data = read_yaml(path)
+    parent = data.pop("extends", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError("extends must be a profile name or path", source=str(path), key_path="extends")
+        base, _ = load_raw(parent, _chain=(*_chain, path))
+        base.pop("name", None)
+        base.pop("description", None)
+        data = deep_merge(base, data)
+    data.setdefault("name", path.stem)
+    return data, path
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``a.b.0.c=value`` -> (['a', 'b', '0', 'c'], value parsed as YAML)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r} must look like key.path=value", source="--set")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return [part for part in key.strip().split(".")], value
+
+
+def apply_override(data: dict[str, Any], path: Sequence[str], value: Any) -> None:
+    """Set ``value`` at ``path``; numeric parts index lists, ``+`` appends to a list."""
+    node: Any = data
+    dotted = ".".join(path)
+    for i, part in enumerate(path):
+        last = i == len(path) - 1
+        if isinstance(node, list):
+            if part == "+":
+                index = len(node)
+                node.append({} if not last else None)
+            else:
+                try:
+                    index = int(part)
+                except ValueError:
+                    raise ConfigError(f"{part!r} is not a list index", source="--set", key_path=dotted) from None
+                if not -len(node) <= index < len(node):
+                    raise ConfigError(
+                        f"list index {index} out of range (length {len(node)})", source="--set", key_path=dotted
+                    )
+            if last:
+                node[index] = value
+            else:
+                if not isinstance(node[index], (dict, list)):
+                    node[index] = {}
+                node = node[index]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+            else:
+                if not isinstance(node.get(part), (dict, list)):
+                    node[part] = {}
+                node = node[part]
+        else:
+            raise ConfigError("cannot set a key inside a scalar", source="--set", key_path=dotted)
+
+
+def load_profile(
+    ref: str | Path,
+    overrides: Sequence[str] = (),
+    *,
+    registry: PluginRegistry | None = None,
+    validate_plugins: bool = True,
+) -> Profile:
+    """Load, merge, override and validate a profile. Raises :class:`ConfigError`."""
+    data, path = load_raw(ref)
+    for text in overrides:
+        keys, value = parse_override(text)
+        apply_override(data, keys, value)
+    return validate_profile(data, source=str(path), registry=registry, validate_plugins=validate_plugins)
+
+
+def validate_profile(
+    data: Mapping[str, Any],
+    *,
+    source: str = "<profile>",
+    registry: PluginRegistry | None = None,
+    validate_plugins: bool = True,
+) -> Profile:
+    try:
+        profile = Profile.model_validate(dict(data))
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc), source=source) from None
+    if validate_plugins:
+        check_plugins(profile, registry or default_registry(), source=source)
+    return profile
+
+
+def check_plugins(profile: Profile, registry: PluginRegistry, *, source: str) -> None:
+    """Every ``type`` is a registered plugin of its kind and every ``params`` fits its Config.
+
+    Params are normalised in place to the plugin's validated values, defaults included, so the
+    resolved profile written beside a run's outputs records every parameter that was used.
+    """
+    errors: list[str] = []
+    for key_path, kind, spec in profile.instances():
+        try:
+            cls = registry.get(kind, spec.type)
+        except UnknownPluginError as exc:
+            errors.append(f"{key_path}.type: {exc}")
+            continue
+        except Exception as exc:
+            errors.append(f"{key_path}.type: {exc}")
+            continue
+        try:
+            config: PluginConfig = cls.Config.model_validate(spec.params)
+        except ValidationError as exc:
+            errors.append(format_validation_error(exc, prefix=f"{key_path}.params"))
+            continue
+        spec.params = config.model_dump(mode="json")
+    if errors:
+        raise ConfigError("; ".join(errors), source=source)

@@ -1,0 +1,1 @@
+"""trenchbot's built-in plugins, one package per kind."""

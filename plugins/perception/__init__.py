@@ -1,0 +1,5 @@
+"""Built-in perception plugins. Each module lists its classes in ``PLUGINS`` (see trenchbot.core.discovery)."""
+
+from trenchbot.core.discovery import BuiltinPackage
+
+hooks = BuiltinPackage(__name__)

@@ -1,0 +1,3 @@
+"""trenchbot: autonomous inspection robots for underground cable trenches."""
+
+__version__ = "0.1.0"

@@ -40,6 +40,19 @@ SetOption = Annotated[
 JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON on stdout.")]
 
 
+def subgroup(app: typer.Typer, name: str, help: str) -> typer.Typer:
+    """The sub-command group ``name`` of ``app`` (``eval``, ``world``, ``sim``...), created on first use.
+
+    Lets several plugin packages add commands to one group: ``subgroup(app, "eval", ...).command("table1")``.
+    """
+    for group in app.registered_groups:
+        if group.name == name and group.typer_instance is not None:
+            return group.typer_instance
+    child = typer.Typer(name=name, help=help, no_args_is_help=True, add_completion=False)
+    app.add_typer(child, name=name)
+    return child
+
+
 def _version(value: bool) -> None:
     if value:
         console.print(f"trenchbot {__version__}")

@@ -6,7 +6,7 @@ sub-package below them is found automatically. All other metadata lives in pypro
 
 from setuptools import find_packages, setup
 
-TOP_LEVEL = ("core", "plugins", "sim", "profiles")
+TOP_LEVEL = ("core", "plugins", "sim", "evaluation", "profiles")
 
 package_dir = {"trenchbot": "src_trenchbot"}
 for top in TOP_LEVEL:

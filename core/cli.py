@@ -19,7 +19,6 @@ import yaml
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
-
 from trenchbot import __version__
 from trenchbot.core.errors import TrenchbotError
 from trenchbot.core.profile import available_profiles, load_profile, read_yaml
@@ -93,8 +92,10 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
             typer.echo(json.dumps([e.as_json() for e in entries], indent=2))
         else:
             table = Table(title="trenchbot plugins")
-            for column in ("kind", "name", "distribution", "module", "summary"):
-                table.add_column(column)
+            for column in ("kind", "name", "distribution"):
+                table.add_column(column, no_wrap=True)
+            table.add_column("module", overflow="fold")
+            table.add_column("summary", ratio=1)
             for e in entries:
                 table.add_row(e.kind.value, e.name, e.distribution, e.module, e.summary)
             console.print(table)

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-
 from trenchbot.core.clock import Clock, SimulatedClock
 
 if TYPE_CHECKING:

@@ -22,7 +22,6 @@ import pluggy
 
 if TYPE_CHECKING:
     import typer
-
     from trenchbot.core.kinds import RunInfo
     from trenchbot.core.plugin import Plugin
 

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-
 from trenchbot.core.messages import (
     FloatArray,
     FusedScan,
@@ -95,13 +94,13 @@ class Slam(Plugin, abc.ABC):
     @abc.abstractmethod
     def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped: ...
 
-    def add_imu(self, sample: ImuSample) -> None:  # noqa: B027 - optional input
+    def add_imu(self, sample: ImuSample) -> None:
         """IMU samples, in stamp order. Ignored by SLAM methods that do not use an IMU."""
 
-    def add_odometry(self, odometry: WheelOdometry) -> None:  # noqa: B027 - optional input
+    def add_odometry(self, odometry: WheelOdometry) -> None:
         """Wheel odometry, in stamp order. Ignored by SLAM methods that do not use it."""
 
-    def add_message(self, message: Message) -> None:  # noqa: B027 - optional input
+    def add_message(self, message: Message) -> None:
         """Any other message (e.g. an attitude estimate); ignored by default."""
 
     @abc.abstractmethod
@@ -177,7 +176,7 @@ class Controller(Plugin, abc.ABC):
     @abc.abstractmethod
     def compute(self, inputs: ControlInput) -> VelocityCommand: ...
 
-    def reset(self) -> None:  # noqa: B027 - optional
+    def reset(self) -> None:
         """Forget internal state (integrators, last command) before a new path."""
 
 

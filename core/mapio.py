@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.messages import OccupancyGrid, Pose2D
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Union
 
 import numpy as np
 import numpy.typing as npt
@@ -165,7 +164,7 @@ class LaserScan:
 
     @property
     def angles(self) -> FloatArray:
-        return self.angle_min + np.arange(self.ranges.size) * self.angle_increment
+        return np.asarray(self.angle_min + np.arange(self.ranges.size) * self.angle_increment, dtype=np.float64)
 
     @property
     def valid_mask(self) -> npt.NDArray[np.bool_]:
@@ -479,25 +478,25 @@ class ObstacleList:
     obstacles: list[Obstacle] = field(default_factory=list)
 
 
-Message = Union[
-    LaserScan,
-    FusedScan,
-    DepthImage,
-    Image,
-    ImuSample,
-    AttitudeEstimate,
-    WheelOdometry,
-    PoseStamped,
-    VelocityCommand,
-    TrackCommand,
-    OccupancyGrid,
-    Path,
-    GasReading,
-    TemperatureReading,
-    HumidityReading,
-    WaterLevelReading,
-    ObstacleList,
-]
+Message = (
+    LaserScan
+    | FusedScan
+    | DepthImage
+    | Image
+    | ImuSample
+    | AttitudeEstimate
+    | WheelOdometry
+    | PoseStamped
+    | VelocityCommand
+    | TrackCommand
+    | OccupancyGrid
+    | Path
+    | GasReading
+    | TemperatureReading
+    | HumidityReading
+    | WaterLevelReading
+    | ObstacleList
+)
 
 
 def stamp_of(message: Message) -> float:

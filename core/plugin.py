@@ -20,7 +20,6 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
-
 from trenchbot.core.errors import ConfigError, LifecycleError
 
 if TYPE_CHECKING:
@@ -29,7 +28,7 @@ if TYPE_CHECKING:
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
 
 
-class PluginKind(str, enum.Enum):
+class PluginKind(enum.StrEnum):
     """The kinds of plugin, each with its own registration hook and interface (``core.kinds``)."""
 
     DEVICE = "device"
@@ -44,7 +43,7 @@ class PluginKind(str, enum.Enum):
         return self.value
 
 
-class LifecycleState(str, enum.Enum):
+class LifecycleState(enum.StrEnum):
     CREATED = "created"
     CONFIGURED = "configured"
     ACTIVE = "active"
@@ -192,5 +191,6 @@ def validate_plugin_class(cls: object) -> list[str]:
     if not (isinstance(cls.Config, type) and issubclass(cls.Config, BaseModel)):
         problems.append(f"{cls.__qualname__}.Config must be a pydantic model")
     if inspect.isabstract(cls):
-        problems.append(f"{cls.__qualname__} is abstract: it does not implement {sorted(cls.__abstractmethods__)}")
+        missing = sorted(getattr(cls, "__abstractmethods__", ()))
+        problems.append(f"{cls.__qualname__} is abstract: it does not implement {missing}")
     return problems

@@ -37,7 +37,6 @@ from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-
 from trenchbot.core.errors import ConfigError, UnknownPluginError
 from trenchbot.core.messages import Attitude, Transform3D
 from trenchbot.core.plugin import PluginConfig, PluginKind, format_validation_error

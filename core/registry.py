@@ -15,7 +15,6 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 import pluggy
-
 from trenchbot.core import hookspecs
 from trenchbot.core.errors import DuplicatePluginError, PluginError, PluginLoadError, UnknownPluginError
 from trenchbot.core.kinds import KIND_BASES

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-
 from trenchbot.core.clock import Clock, SimulatedClock, WallClock
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import ConfigError, DeviceError, LifecycleError, TrenchbotError

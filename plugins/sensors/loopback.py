@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
-
+from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import DeviceError
 from trenchbot.core.kinds import Actuator, Device
 from trenchbot.core.messages import (
@@ -90,6 +90,12 @@ class LoopbackChassis(Actuator):
 
 
 class _LoopbackSensor(Device):
+    @classmethod
+    def contract_setup(cls, context: RuntimeContext) -> dict[str, Any]:
+        """Contract tests: a loopback chassis as the peer this sensor measures from."""
+        context.instances["chassis"] = LoopbackChassis({}, context=context, instance_id="chassis")
+        return {"chassis": "chassis"}
+
     def chassis_pose(self) -> tuple[Pose2D, float]:
         chassis_id = getattr(self.config, "chassis", None)
         if not chassis_id:

@@ -8,9 +8,16 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from pydantic import Field
-
 from trenchbot.core.kinds import Slam
-from trenchbot.core.messages import FusedScan, Header, LaserScan, OccupancyGrid, Pose2D, PoseStamped, WheelOdometry
+from trenchbot.core.messages import (
+    FusedScan,
+    Header,
+    LaserScan,
+    OccupancyGrid,
+    Pose2D,
+    PoseStamped,
+    WheelOdometry,
+)
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.grid_map import LogOddsGrid
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from trenchbot.core.messages import LaserScan, OccupancyGrid, Pose2D
 
 
@@ -57,7 +56,7 @@ class LogOddsGrid:
         free_len = np.where(np.isfinite(free_len), free_len, 0.0)
         res = self.resolution
         ox, oy = sensor_pose.x / res, sensor_pose.y / res
-        n_samples = int(math.ceil(free_len.max() / res)) + 1 if free_len.size else 1
+        n_samples = math.ceil(free_len.max() / res) + 1 if free_len.size else 1
         t = np.arange(n_samples, dtype=np.float64)[None, :]
         lens = free_len[:, None] / res
         keep = t < lens - 0.5

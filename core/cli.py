@@ -9,6 +9,7 @@ traceback.
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -164,6 +165,8 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         prof = load_profile(profile, sets, registry=reg())
         out_dir = out or Path("runs") / f"{prof.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         runtime = Runtime(prof, registry=reg(), output_dir=out_dir)
+        # SIGTERM (a service manager, `kill`) ends the run like Ctrl-C: motors first, then everything.
+        previous = signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
         show_bar = not quiet and sys.stderr.isatty()
         with Progress(
             TextColumn("[bold]{task.description}"),
@@ -178,7 +181,10 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
             def progress(elapsed: float, total: float) -> None:
                 bar.update(task, completed=elapsed, total=total)
 
-            summary = runtime.run(progress=progress)
+            try:
+                summary = runtime.run(progress=progress)
+            finally:
+                signal.signal(signal.SIGTERM, previous)
         _print_summary(summary.as_dict(), out_dir)
         if summary.status == "error":
             raise typer.Exit(1)

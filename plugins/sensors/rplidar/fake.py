@@ -1,0 +1,287 @@
+"""A fake RPLIDAR A2 on a pseudo-terminal, speaking the real protocol byte for byte.
+
+It answers GET_INFO, GET_HEALTH, GET_SAMPLERATE, GET_ACC_BOARD_FLAG, RESET (with boot text, as
+A2 units print one), SET_MOTOR_PWM, STOP, SCAN / FORCE_SCAN (standard nodes, S flag on the first
+node of every revolution) and legacy EXPRESS_SCAN (84-byte capsules, S flag on the first capsule
+only, every angle offset 0 so all decoders agree; hardware.md 1.6). Like the real unit it ignores
+requests other than STOP / RESET while it scans, streams nothing while the motor is stopped
+(PWM 0), and paces its output at the configured sample rate (times ``speedup``).
+
+Everything it sends is recorded per revolution in :attr:`FakeRplidar.revolutions`, so a test can
+compare what a driver or ``trenchbot probe lidar`` decoded with exactly what was sent. Faults come
+from :class:`~trenchbot.plugins.sensors.pty_fake.Faults`.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from trenchbot.plugins.sensors.pty_fake import PtyFake
+from trenchbot.plugins.sensors.rplidar import protocol as p
+from trenchbot.plugins.sensors.rplidar.revolution import Revolution
+
+BOOT_TEXT = b"RP LIDAR System.\r\nFirmware Ver 1.29 - rc9, HW Ver 2\r\nModel: 40\r\n"
+
+#: clockwise device angles (deg) -> distance (mm, 0 = no return)
+Scene = Callable[[np.ndarray], np.ndarray]
+
+
+def corridor_scene(width_m: float = 1.0, offset_m: float = 0.0, range_max_m: float = 12.0) -> Scene:
+    """A straight corridor along the lidar's 0-degree axis, walls at y = offset +- width / 2."""
+
+    def scene(angles_deg: np.ndarray) -> np.ndarray:
+        a = -np.radians(angles_deg)  # counter-clockwise in the lidar frame
+        s = np.sin(a)
+        with np.errstate(divide="ignore"):
+            left = np.where(s > 1e-9, (width_m / 2 - offset_m) / s, np.inf)
+            right = np.where(s < -1e-9, (-width_m / 2 - offset_m) / s, np.inf)
+        r = np.minimum(left, right)
+        mm = np.where(r <= range_max_m, r * 1000.0, 0.0)
+        return np.asarray(mm)
+
+    return scene
+
+
+@dataclass
+class SentRevolution:
+    """What the fake sent for one revolution, in protocol units."""
+
+    angles_deg: list[float] = field(default_factory=list)
+    distances_mm: list[float] = field(default_factory=list)
+    qualities: list[int] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, list[float] | list[int]]:
+        rev = Revolution(
+            np.array(self.angles_deg, dtype=np.float64),
+            np.array(self.distances_mm, dtype=np.float64),
+            np.array(self.qualities, dtype=np.int64),
+            0.0,
+            0.0,
+        )
+        return rev.as_json()
+
+
+class FakeRplidar(PtyFake):
+    """RPLIDAR A2M8 simulator on a pty (see the module docstring)."""
+
+    what = "fake RPLIDAR"
+
+    def __init__(
+        self,
+        *,
+        link: str | Path | None = None,
+        seed: int = 0,
+        scene: Scene | None = None,
+        rev_hz: float = 10.0,
+        samples_per_rev: int = 200,
+        capsules_per_rev: int = 12,
+        speedup: float = 1.0,
+        dropout: float = 0.03,
+        noise_mm: float = 3.0,
+        info: p.DeviceInfo | None = None,
+        health: p.Health | None = None,
+        reset_clears_error: bool = True,
+        pwm_supported: bool = True,
+        motor_required: bool = True,
+    ) -> None:
+        super().__init__(link=link, seed=seed, tick_s=0.002)
+        self.scene = scene or corridor_scene()
+        self.rev_hz = rev_hz
+        self.samples_per_rev = samples_per_rev
+        self.capsules_per_rev = capsules_per_rev
+        self.speedup = speedup
+        self.dropout = dropout
+        self.noise_mm = noise_mm
+        self.info = info or p.DeviceInfo(0x28, 1, 29, 2, bytes(range(0x10, 0x20)))
+        self.power_on_health = health or p.Health(p.STATUS_OK, 0)
+        self.reset_clears_error = reset_clears_error
+        self.pwm_supported = pwm_supported
+        self.motor_required = motor_required
+        self.revolutions: list[SentRevolution] = []
+        self.requests: list[p.Request] = []
+        self.pwm_history: list[int] = []
+        self.resets = 0
+
+    # ------------------------------------------------------------------ state
+
+    def on_plug(self) -> None:
+        self._decoder = p.RequestDecoder()
+        self.health = self.power_on_health
+        self.motor_pwm = 0
+        self.mode: str | None = None
+        self._t0 = 0.0
+        self._sent = 0  # nodes or capsules sent in this scan
+        self._capsule_plan: list[tuple[int, list[int]]] = []  # (start_q6, distances) planned ahead
+        self._rev_offset_q6 = 0
+        self._pending_rev: SentRevolution | None = None
+
+    @property
+    def scanning(self) -> bool:
+        return self.mode is not None
+
+    @property
+    def motor_running(self) -> bool:
+        return self.motor_pwm > 0 or not self.motor_required
+
+    def complete_revolutions(self) -> list[SentRevolution]:
+        """Revolutions whose every point has been sent (a revolution closes when the next one begins)."""
+        with self._lock:
+            return list(self.revolutions)
+
+    # ------------------------------------------------------------------ requests
+
+    def on_bytes(self, data: bytes) -> None:
+        for request in self._decoder.feed(data):
+            self.requests.append(request)
+            self._handle(request)
+
+    def _reply(self, descriptor: p.Descriptor, payload: bytes) -> None:
+        self.emit(descriptor.encode())
+        self.emit_frame(payload, checksum_at=None)
+
+    def _handle(self, req: p.Request) -> None:
+        cmd = req.cmd
+        if cmd == p.CMD_STOP:
+            self._end_scan()
+            return
+        if cmd == p.CMD_RESET:
+            self.resets += 1
+            self._end_scan()
+            if self.reset_clears_error and self.health.status == p.STATUS_ERROR:
+                self.health = p.Health(p.STATUS_OK, 0)
+            self.emit(BOOT_TEXT)
+            return
+        if cmd == p.CMD_SET_MOTOR_PWM:
+            if self.pwm_supported and len(req.payload) == 2:
+                self.motor_pwm = min(p.MAX_MOTOR_PWM, struct.unpack("<H", req.payload)[0])
+                self.pwm_history.append(self.motor_pwm)
+            return
+        if self.scanning:
+            return  # the unit ignores other requests while it scans
+        if cmd == p.CMD_GET_INFO:
+            self._reply(p.DESCRIPTOR_INFO, self.info.encode())
+        elif cmd == p.CMD_GET_HEALTH:
+            self._reply(p.DESCRIPTOR_HEALTH, self.health.encode())
+        elif cmd == p.CMD_GET_SAMPLERATE:
+            self._reply(p.DESCRIPTOR_SAMPLE_RATE, struct.pack("<HH", 500, 250))
+        elif cmd == p.CMD_GET_ACC_BOARD_FLAG:
+            if self.pwm_supported:
+                self._reply(p.DESCRIPTOR_ACC_BOARD_FLAG, struct.pack("<I", 1))
+        elif cmd in (p.CMD_SCAN, p.CMD_FORCE_SCAN):
+            if self.health.status == p.STATUS_ERROR:
+                return
+            self.emit(p.DESCRIPTOR_SCAN.encode())
+            self._begin_scan("standard")
+        elif cmd == p.CMD_EXPRESS_SCAN:
+            if self.health.status == p.STATUS_ERROR or req.payload[:1] != b"\x00":
+                return
+            self.emit(p.DESCRIPTOR_EXPRESS.encode())
+            self._begin_scan("express")
+        # anything else (GET_LIDAR_CONF, HQ modes...) is not answered, as by old firmware
+
+    def _begin_scan(self, mode: str) -> None:
+        self.mode = mode
+        self._t0 = -1.0
+        self._sent = 0
+        self._capsule_plan = []
+        self._pending_rev = None
+
+    def _end_scan(self) -> None:
+        self.mode = None
+        self._pending_rev = None
+
+    # ------------------------------------------------------------------ streaming
+
+    def on_tick(self, now: float) -> None:
+        if not self.scanning or not self.motor_running:
+            if self.scanning:
+                self._t0 = -1.0
+            return
+        if self._t0 < 0:
+            self._t0 = now - self._sent / self._rate()
+        due = int((now - self._t0) * self._rate())
+        budget = max(1, int(self._rate() * 0.05))  # never more than 50 ms worth in one tick
+        count = min(due - self._sent, budget)
+        for _ in range(max(0, count)):
+            if self.mode == "standard":
+                self._send_node()
+            else:
+                self._send_capsule()
+            self._sent += 1
+
+    def _rate(self) -> float:
+        per_rev = self.samples_per_rev if self.mode == "standard" else self.capsules_per_rev
+        return per_rev * self.rev_hz * self.speedup
+
+    def _distances(self, angles_deg: np.ndarray) -> np.ndarray:
+        mm = self.scene(angles_deg)
+        mm = mm + self.rng.normal(0.0, self.noise_mm, mm.shape) * (mm > 0)
+        mm[self.rng.random(mm.shape) < self.dropout] = 0.0
+        return np.clip(mm, 0.0, 16383.0)
+
+    def _send_node(self) -> None:
+        n = self.samples_per_rev
+        i = self._sent % n
+        if i == 0:
+            self._rev_offset_q6 = int(self.rng.integers(0, 64))
+            if self._pending_rev is not None:
+                self.revolutions.append(self._pending_rev)
+            self._pending_rev = SentRevolution()
+        angle_q6 = (round(i * 360 * 64 / n) + self._rev_offset_q6) % (360 * 64)
+        dist_q2 = round(float(self._distances(np.array([angle_q6 / 64.0]))[0]) * 4)
+        dist_q2 = min(dist_q2, 0xFFFF)
+        quality = int(self.rng.integers(10, 48)) if dist_q2 else 0
+        self.emit_frame(p.encode_node(i == 0, quality, angle_q6, dist_q2))
+        rev = self._pending_rev
+        if rev is not None:
+            rev.angles_deg.append(angle_q6 / 64.0)
+            rev.distances_mm.append(dist_q2 / 4.0)
+            rev.qualities.append(quality)
+
+    def _plan_capsule(self, index: int) -> tuple[int, list[int]]:
+        """Start angle of capsule ``index`` of this scan; distances are planned when the next start is known."""
+        c = index % self.capsules_per_rev
+        if c == 0:
+            self._rev_offset_q6 = int(self.rng.integers(0, 64))
+        start_q6 = (round(c * 360 * 64 / self.capsules_per_rev) + self._rev_offset_q6) % (360 * 64)
+        return start_q6, []
+
+    def _send_capsule(self) -> None:
+        index = self._sent
+        if not self._capsule_plan:
+            self._capsule_plan.append(self._plan_capsule(index))
+        self._capsule_plan.append(self._plan_capsule(index + 1))
+        (start_q6, _), (next_q6, _) = self._capsule_plan[0], self._capsule_plan[1]
+        diff = (next_q6 - start_q6) % (360 * 64)
+        angles = (start_q6 / 64.0 + diff / 64.0 / p.CAPSULE_SAMPLES * np.arange(p.CAPSULE_SAMPLES)) % 360.0
+        distances = [round(float(d)) for d in self._distances(angles)]
+        self.emit_frame(p.encode_capsule(start_q6, distances, start=index == 0), checksum_at=0)
+        self._capsule_plan.pop(0)
+        # record the samples a decoder gets for this capsule (needs the next start, which is now fixed)
+        capsule = p.Capsule(index == 0, start_q6, tuple(distances), (0,) * p.CAPSULE_SAMPLES)
+        points = p.capsule_measurements(capsule, next_q6, first=index == 0)
+        if index % self.capsules_per_rev == 0:
+            if self._pending_rev is not None:
+                self.revolutions.append(self._pending_rev)
+            self._pending_rev = SentRevolution()
+        rev = self._pending_rev
+        if rev is not None:
+            for m in points:
+                rev.angles_deg.append(m.angle_deg)
+                rev.distances_mm.append(m.distance_mm)
+                rev.qualities.append(m.quality)
+
+
+def ideal_points(rev: SentRevolution) -> tuple[np.ndarray, np.ndarray]:
+    """(angles_deg, ranges_m) of the valid points of a sent revolution."""
+    a = np.array(rev.angles_deg)
+    d = np.array(rev.distances_mm)
+    keep = d > 0
+    return a[keep], d[keep] / 1000.0
+
+
+__all__ = ["BOOT_TEXT", "FakeRplidar", "SentRevolution", "corridor_scene", "ideal_points"]

@@ -9,6 +9,7 @@ are optional: pseudo-terminals and some adapters refuse the ioctl (hardware.md 1
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import serial
@@ -100,10 +101,8 @@ class SerialLink:
             return False
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # closing a vanished port must not fail
             self._serial.close()
-        except Exception:  # closing a vanished port must not fail
-            pass
 
 
 def _reason(exc: BaseException) -> str:

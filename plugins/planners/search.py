@@ -1,0 +1,312 @@
+"""Best-first grid search (A*, Dijkstra, forward A*) compiled with numba.
+
+One kernel serves every search planner: 8-neighbour moves on a boolean obstacle grid, straight
+step 1 and diagonal sqrt(2) (times an optional per-cell cost factor), a diagonal only where both
+side cells are free (the MovingAI "no corner cutting" rule), an indexed binary heap with
+decrease-key ordered by f and then by h (ties go to the node nearer the goal), and closed nodes
+that are never reopened. With the octile heuristic (consistent) that is exact A*; with
+``heuristic=ZERO`` it is Dijkstra; ``forward=True`` and ``weighted=True`` give the paper's
+forward search (five directions nearest to the goal, F = G + (1 + r_c / R) H).
+
+Each node is closed at most once, so a search stops after at most ``rows * cols`` expansions:
+it cannot hang. Work arrays live in a :class:`SearchWorkspace` reused between queries on grids of
+the same size; a generation stamp replaces clearing them, so a short query costs only the nodes
+it touches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+SQRT2 = math.sqrt(2.0)
+ZERO, OCTILE, EUCLIDEAN = 0, 1, 2
+HEURISTICS = {"zero": ZERO, "octile": OCTILE, "euclidean": EUCLIDEAN}
+
+# Neighbour k is at angle k * 45 degrees in (row, col) space: (d_row, d_col) = (sin, cos).
+DIR_ROW = np.array([0, 1, 1, 1, 0, -1, -1, -1], dtype=np.int64)
+DIR_COL = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
+
+
+@dataclass(slots=True)
+class SearchOutcome:
+    """What one search returns: the cell path (row, col) from start to goal, or an empty array."""
+
+    found: bool
+    cells: np.ndarray
+    cost: float
+    expanded: int
+
+
+class SearchWorkspace:
+    """Reusable per-node arrays for grids of one size (g, parent, heap position, stamps)."""
+
+    def __init__(self, n_cells: int) -> None:
+        self.n_cells = n_cells
+        self.g = np.zeros(n_cells, dtype=np.float64)
+        self.parent = np.zeros(n_cells, dtype=np.int32)
+        self.seen = np.zeros(n_cells, dtype=np.int32)
+        self.closed = np.zeros(n_cells, dtype=np.int32)
+        self.hpos = np.zeros(n_cells, dtype=np.int32)
+        self.heap_node = np.zeros(n_cells, dtype=np.int32)
+        self.heap_f = np.zeros(n_cells, dtype=np.float64)
+        self.heap_h = np.zeros(n_cells, dtype=np.float64)
+        self.generation = 0
+
+    def next_generation(self) -> int:
+        self.generation += 1
+        if self.generation >= 2**31 - 2:
+            self.seen[:] = 0
+            self.closed[:] = 0
+            self.generation = 1
+        return self.generation
+
+
+_WORKSPACES: dict[int, SearchWorkspace] = {}
+
+
+def workspace_for(n_cells: int) -> SearchWorkspace:
+    """A workspace for ``n_cells`` nodes, kept for reuse (a few sizes at most)."""
+    ws = _WORKSPACES.get(n_cells)
+    if ws is None:
+        if len(_WORKSPACES) >= 4:
+            _WORKSPACES.clear()
+        ws = _WORKSPACES[n_cells] = SearchWorkspace(n_cells)
+    return ws
+
+
+@nb.njit(cache=True, inline="always")
+def _less(f1: float, h1: float, f2: float, h2: float) -> bool:
+    if f1 < f2 - 1e-9:
+        return True
+    if f1 > f2 + 1e-9:
+        return False
+    return h1 < h2
+
+
+@nb.njit(cache=True, inline="always")
+def _sift_up(pos, heap_node, heap_f, heap_h, hpos):  # type: ignore[no-untyped-def]
+    node = heap_node[pos]
+    f = heap_f[pos]
+    h = heap_h[pos]
+    while pos > 0:
+        up = (pos - 1) >> 1
+        if _less(f, h, heap_f[up], heap_h[up]):
+            heap_node[pos] = heap_node[up]
+            heap_f[pos] = heap_f[up]
+            heap_h[pos] = heap_h[up]
+            hpos[heap_node[pos]] = pos
+            pos = up
+        else:
+            break
+    heap_node[pos] = node
+    heap_f[pos] = f
+    heap_h[pos] = h
+    hpos[node] = pos
+
+
+@nb.njit(cache=True, inline="always")
+def _sift_down(pos, size, heap_node, heap_f, heap_h, hpos):  # type: ignore[no-untyped-def]
+    node = heap_node[pos]
+    f = heap_f[pos]
+    h = heap_h[pos]
+    while True:
+        child = 2 * pos + 1
+        if child >= size:
+            break
+        right = child + 1
+        if right < size and _less(heap_f[right], heap_h[right], heap_f[child], heap_h[child]):
+            child = right
+        if _less(heap_f[child], heap_h[child], f, h):
+            heap_node[pos] = heap_node[child]
+            heap_f[pos] = heap_f[child]
+            heap_h[pos] = heap_h[child]
+            hpos[heap_node[pos]] = pos
+            pos = child
+        else:
+            break
+    heap_node[pos] = node
+    heap_f[pos] = f
+    heap_h[pos] = h
+    hpos[node] = pos
+
+
+@nb.njit(cache=True, inline="always")
+def _heuristic(kind: int, r: int, c: int, gr: int, gc: int) -> float:
+    if kind == 0:
+        return 0.0
+    dr = abs(r - gr)
+    dc = abs(c - gc)
+    if kind == 1:
+        lo = min(dr, dc)
+        return float(dr + dc) + (SQRT2 - 2.0) * lo
+    return math.sqrt(float(dr * dr + dc * dc))
+
+
+@nb.njit(cache=True)
+def _search_kernel(  # type: ignore[no-untyped-def]
+    blocked,  # uint8[rows * cols], 1 = obstacle
+    factor,  # float64[rows * cols] step-cost multiplier of the target cell, or empty
+    rows,
+    cols,
+    start,
+    goal,
+    heuristic,
+    weighted,
+    forward,
+    dir_row,
+    dir_col,
+    g,
+    parent,
+    seen,
+    closed,
+    hpos,
+    heap_node,
+    heap_f,
+    heap_h,
+    gen,
+):
+    use_factor = factor.shape[0] > 0
+    sr = start // cols
+    sc = start % cols
+    gr = goal // cols
+    gc = goal % cols
+    big_r = math.sqrt(float((sr - gr) ** 2 + (sc - gc) ** 2))
+    if big_r <= 0.0:
+        big_r = 1.0
+    g[start] = 0.0
+    parent[start] = -1
+    seen[start] = gen
+    h0 = _heuristic(heuristic, sr, sc, gr, gc)
+    if weighted:
+        h0 *= 2.0
+    heap_node[0] = start
+    heap_f[0] = h0
+    heap_h[0] = h0
+    hpos[start] = 0
+    size = 1
+    expanded = 0
+    allowed = np.ones(8, dtype=np.bool_)
+    while size > 0:
+        u = heap_node[0]
+        size -= 1
+        if size > 0:
+            heap_node[0] = heap_node[size]
+            heap_f[0] = heap_f[size]
+            heap_h[0] = heap_h[size]
+            hpos[heap_node[0]] = 0
+            _sift_down(0, size, heap_node, heap_f, heap_h, hpos)
+        closed[u] = gen
+        expanded += 1
+        if u == goal:
+            return True, g[u], expanded
+        ur = u // cols
+        uc = u - ur * cols
+        gu = g[u]
+        if forward:
+            theta = math.atan2(float(gr - ur), float(gc - uc))
+            d0 = math.floor(theta / (math.pi / 4.0) + 0.5) % 8
+            for k in range(8):
+                dist = (k - d0) % 8
+                allowed[k] = dist <= 2 or dist >= 6
+        for k in range(8):
+            if forward and not allowed[k]:
+                continue
+            vr = ur + dir_row[k]
+            vc = uc + dir_col[k]
+            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
+                continue
+            v = vr * cols + vc
+            if blocked[v]:
+                continue
+            diagonal = (k & 1) == 1
+            if diagonal and (blocked[ur * cols + vc] or blocked[vr * cols + uc]):
+                continue
+            if closed[v] == gen:
+                continue
+            step = SQRT2 if diagonal else 1.0
+            if use_factor:
+                step *= factor[v]
+            ng = gu + step
+            if seen[v] == gen:
+                if ng >= g[v] - 1e-12:
+                    continue
+                g[v] = ng
+                parent[v] = u
+                h = _heuristic(heuristic, vr, vc, gr, gc)
+                if weighted:
+                    h *= 1.0 + math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)) / big_r
+                pos = hpos[v]
+                heap_f[pos] = ng + h
+                heap_h[pos] = h
+                _sift_up(pos, heap_node, heap_f, heap_h, hpos)
+            else:
+                seen[v] = gen
+                g[v] = ng
+                parent[v] = u
+                h = _heuristic(heuristic, vr, vc, gr, gc)
+                if weighted:
+                    h *= 1.0 + math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)) / big_r
+                heap_node[size] = v
+                heap_f[size] = ng + h
+                heap_h[size] = h
+                hpos[v] = size
+                size += 1
+                _sift_up(size - 1, heap_node, heap_f, heap_h, hpos)
+    return False, math.inf, expanded
+
+
+@nb.njit(cache=True)
+def _trace(parent, goal, cols):  # type: ignore[no-untyped-def]
+    n = 0
+    v = goal
+    while v != -1:
+        n += 1
+        v = parent[v]
+    out = np.empty((n, 2), dtype=np.int64)
+    v = goal
+    i = n - 1
+    while v != -1:
+        out[i, 0] = v // cols
+        out[i, 1] = v % cols
+        i -= 1
+        v = parent[v]
+    return out
+
+
+_EMPTY_FACTOR = np.zeros(0, dtype=np.float64)
+
+
+def grid_search(
+    blocked: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    heuristic: str = "octile",
+    weighted: bool = False,
+    forward: bool = False,
+    factor: np.ndarray | None = None,
+) -> SearchOutcome:
+    """Search ``blocked`` (bool or uint8, rows x cols) from ``start`` to ``goal`` (row, col cells).
+
+    The caller checks that start and goal are inside the grid and free. ``factor`` (same shape,
+    >= 1) multiplies the cost of every step into a cell (a costmap's cost term).
+    """
+    rows, cols = blocked.shape
+    blocked = np.ascontiguousarray(blocked)
+    flat = (blocked.view(np.uint8) if blocked.dtype == np.bool_ else blocked.astype(np.uint8)).reshape(-1)
+    fac = _EMPTY_FACTOR if factor is None else np.ascontiguousarray(factor, dtype=np.float64).reshape(-1)
+    ws = workspace_for(rows * cols)
+    gen = ws.next_generation()
+    s = int(start[0]) * cols + int(start[1])
+    t = int(goal[0]) * cols + int(goal[1])
+    found, cost, expanded = _search_kernel(
+        flat, fac, rows, cols, s, t, HEURISTICS[heuristic], weighted, forward, DIR_ROW, DIR_COL,
+        ws.g, ws.parent, ws.seen, ws.closed, ws.hpos, ws.heap_node, ws.heap_f, ws.heap_h, gen,
+    )
+    if not found:
+        return SearchOutcome(False, np.zeros((0, 2), dtype=np.int64), math.inf, int(expanded))
+    return SearchOutcome(True, _trace(ws.parent, t, cols), float(cost), int(expanded))

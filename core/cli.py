@@ -152,7 +152,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
     ) -> None:
         """Run a profile: bring up its plugins, run the mission, shut down cleanly.
 
-        Writes the resolved profile (profile.yaml) and the run summary (run.json) to the output
+        Writes the resolved profile (profile.yaml) and the run summary (summary.json) to the output
         folder. Ctrl-C stops the motors first, then closes everything.
         """
         from trenchbot.core.runtime import Runtime

@@ -160,6 +160,15 @@ class Plugin:
     def on_close(self) -> None:
         """Release everything; called even after a failed configure."""
 
+    def report(self) -> dict[str, Any]:
+        """Figures this instance adds to the run's ``summary.json`` (merged at the top level).
+
+        Called once at the end of a run, before shut-down, on every instance that is still
+        active: a fusion policy reports ``success`` and ``path_length_m``, the simulator
+        ``collisions``, a SLAM plugin its keyframe counts, and so on.
+        """
+        return {}
+
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.kind}:{self.name} id={self.instance_id!r} {self.state.value}>"
 

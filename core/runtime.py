@@ -317,15 +317,13 @@ class Runtime:
         self.summary.sim_time_s = self.clock.now()
         self.summary.messages = dict(self._counts)
         if self.slam is not None and self.slam.state is LifecycleState.ACTIVE:
-            try:
-                self.summary.extra["slam"] = self.slam.metrics()
-            except Exception as exc:
-                self.summary.extra["slam"] = {"error": str(exc)}
+            self.summary.extra["slam"] = self._safe(self.slam.instance_id, self.slam.metrics)
         if self.fusion is not None and self.fusion.state is LifecycleState.ACTIVE:
-            try:
-                self.summary.extra["navigation"] = self.fusion.stats()
-            except Exception as exc:
-                self.summary.extra["navigation"] = {"error": str(exc)}
+            self.summary.extra["navigation"] = self._safe(self.fusion.instance_id, self.fusion.stats)
+        for iid in self.order:
+            plugin = self.instances[iid]
+            if plugin.state is LifecycleState.ACTIVE:
+                self.summary.extra.update(self._safe(iid, plugin.report))
         summary_dict = self.summary.as_dict()
         for iid, observer in self.observers:
             if observer.state is LifecycleState.ACTIVE:
@@ -345,7 +343,14 @@ class Runtime:
                 self.summary.observer_errors.append(f"{self._bus.dropped} messages dropped by a slow observer")
         self.summary.wall_time_s = time.perf_counter() - wall_start
         if self.output_dir is not None:
-            (self.output_dir / "run.json").write_text(json.dumps(self.summary.as_dict(), indent=2, default=str))
+            (self.output_dir / "summary.json").write_text(json.dumps(self.summary.as_dict(), indent=2, default=str))
+
+    def _safe(self, iid: str, method: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        try:
+            return dict(method())
+        except Exception as exc:
+            self.summary.observer_errors.append(f"{iid!r} {method.__name__}() raised {type(exc).__name__}: {exc}")
+            return {}
 
     def _loop(self, duration: float, progress: ProgressCallback | None) -> None:
         dt = 1.0 / self.profile.mission.control_rate_hz

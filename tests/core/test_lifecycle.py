@@ -243,3 +243,28 @@ def test_lifecycle_order_is_enforced():
     assert dev.state is LifecycleState.CLOSED
     dev.close()  # idempotent
     assert steps("close") == ["rec-device"]
+
+
+def test_plugin_reports_are_merged_into_the_summary(make_runtime, register_plugin, tmp_path):
+    import json
+
+    class Reporter(Device):
+        """Reports a figure at the end of the run."""
+
+        name: ClassVar[str] = "reporter"
+
+        def read(self, until):
+            self.last = until
+            return []
+
+        def report(self):
+            return {"collisions": 0, "last_read": self.last}
+
+    register_plugin(Reporter)
+    prof = profile()
+    prof["devices"]["rep"] = {"type": "reporter"}
+    runtime = make_runtime(prof, output_dir=tmp_path / "out")
+    summary = runtime.run()
+    assert summary.as_dict()["collisions"] == 0
+    written = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert written["last_read"] == pytest.approx(1.0)

@@ -25,7 +25,7 @@ def test_run_writes_resolved_profile_and_summary(tmp_path):
     profile = yaml.safe_load((out / "profile.yaml").read_text())
     assert profile["seed"] == 5 and profile["mission"]["duration_s"] == 3
     assert profile["devices"]["lidar"]["params"]["beams"] == 720  # defaults are written out
-    summary = json.loads((out / "run.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed"
     assert summary["messages"]["lidar"] == 30 and summary["messages"]["imu"] == 600
 
@@ -74,7 +74,7 @@ def test_ctrl_c_stops_cleanly_and_reports_interrupted(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
-    summary = json.loads((out / "run.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     assert 1.0 < summary["sim_time_s"] < 30
     assert summary["shutdown_errors"] == []
@@ -85,5 +85,5 @@ def test_sigterm_stops_cleanly(tmp_path):
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=30)
     assert proc.returncode == 0
-    summary = json.loads((out / "run.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "stopped"

@@ -148,6 +148,15 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         ] = None,
         duration: Annotated[float | None, typer.Option(help="Override mission.duration_s (s).")] = None,
         seed: Annotated[int | None, typer.Option(help="Override the profile's seed.")] = None,
+        world: Annotated[
+            str | None, typer.Option(help="World file or built-in world name (profiles with a 'world' shortcut).")
+        ] = None,
+        fusion: Annotated[
+            str | None, typer.Option(help="Global/local fusion policy (profiles with a 'fusion' shortcut).")
+        ] = None,
+        record: Annotated[
+            bool, typer.Option("--record", help="Write a rerun recording (profiles with a 'record' shortcut).")
+        ] = False,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     ) -> None:
         """Run a profile: bring up its plugins, run the mission, shut down cleanly.
@@ -162,7 +171,8 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
             sets.append(f"seed={seed}")
         if duration is not None:
             sets.append(f"mission.duration_s={duration}")
-        prof = load_profile(profile, sets, registry=reg())
+        shortcuts = {"world": world, "fusion": fusion, "record": True if record else None}
+        prof = load_profile(profile, sets, registry=reg(), shortcuts=shortcuts)
         out_dir = out or Path("runs") / f"{prof.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         runtime = Runtime(prof, registry=reg(), output_dir=out_dir)
         # SIGTERM (a service manager, `kill`) ends the run like Ctrl-C: motors first, then everything.

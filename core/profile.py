@@ -154,6 +154,10 @@ class Profile(_Strict):
     chassis: str | None = Field(None, description="instance id of the device that drives the tracks")
     mission: MissionSpec = Field(default_factory=MissionSpec)
     logging: LoggingSpec = Field(default_factory=LoggingSpec)
+    shortcuts: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="command-line shortcut -> the key paths it sets, e.g. world: [devices.sim.params.world]",
+    )
 
     @model_validator(mode="after")
     def _chassis_is_a_device(self) -> Profile:
@@ -322,16 +326,38 @@ def apply_override(data: dict[str, Any], path: Sequence[str], value: Any) -> Non
             raise ConfigError("cannot set a key inside a scalar", source="--set", key_path=dotted)
 
 
+def expand_shortcuts(data: Mapping[str, Any], shortcuts: Mapping[str, Any], *, source: str) -> list[str]:
+    """``{"world": "w.yaml"}`` -> ``["devices.sim.params.world=w.yaml"]`` via the profile's ``shortcuts``."""
+    declared = data.get("shortcuts") or {}
+    out: list[str] = []
+    for name, value in shortcuts.items():
+        if value is None:
+            continue
+        if name not in declared:
+            known = ", ".join(sorted(declared)) or "none"
+            raise ConfigError(f"this profile has no --{name} shortcut (shortcuts: {known})", source=source)
+        targets = declared[name]
+        for key_path in [targets] if isinstance(targets, str) else targets:
+            out.append(f"{key_path}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}")
+    return out
+
+
 def load_profile(
     ref: str | Path,
     overrides: Sequence[str] = (),
     *,
     registry: PluginRegistry | None = None,
     validate_plugins: bool = True,
+    shortcuts: Mapping[str, Any] | None = None,
 ) -> Profile:
-    """Load, merge, override and validate a profile. Raises :class:`ConfigError`."""
+    """Load, merge, override and validate a profile. Raises :class:`ConfigError`.
+
+    ``shortcuts`` (from command-line options such as ``--world``) are expanded through the
+    profile's ``shortcuts:`` section and applied before ``overrides``.
+    """
     data, path = load_raw(ref)
-    for text in overrides:
+    expanded = expand_shortcuts(data, shortcuts or {}, source=str(path))
+    for text in [*expanded, *overrides]:
         keys, value = parse_override(text)
         apply_override(data, keys, value)
     return validate_profile(data, source=str(path), registry=registry, validate_plugins=validate_plugins)

@@ -141,3 +141,19 @@ def test_check_prints_resolved_defaults_and_overrides():
     assert resolved["devices"]["lidar"]["params"]["beams"] == 360
     assert resolved["devices"]["lidar"]["params"]["range_max"] == 12.0  # default filled in
     assert resolved["robot"]["length"] == 0.5
+
+
+def test_shortcuts_expand_to_their_key_paths(tmp_path):
+    write(tmp_path, "short", "extends: loopback\nshortcuts:\n  beams: [devices.lidar.params.beams]\n")
+    from trenchbot.core.profile import load_profile as load
+
+    p = load(str(tmp_path / "short.yaml"), shortcuts={"beams": 360})
+    assert p.devices["lidar"].params["beams"] == 360
+    with pytest.raises(ConfigError, match="no --world shortcut"):
+        load(str(tmp_path / "short.yaml"), shortcuts={"world": "x"})
+
+
+def test_run_world_option_on_a_profile_without_the_shortcut_exits_2():
+    result = cli("run", "loopback", "--world", "straight-30", "-q")
+    assert result.returncode == 2
+    assert "no --world shortcut" in result.stderr

@@ -11,6 +11,7 @@ and resets the FIFO on overflow or misalignment; burst mode polls the data regis
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
@@ -264,10 +265,8 @@ class Mpu6050Device(ThreadedDevice):
         self.stop_worker()
         bus = getattr(self, "bus", None)
         if bus is not None:
-            try:
+            with contextlib.suppress(OSError):
                 bus.close()
-            except OSError:
-                pass
             self.bus = None
 
     def _message(self, raw: r.RawSample, stamp: float) -> ImuSample:

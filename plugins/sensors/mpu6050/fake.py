@@ -110,7 +110,7 @@ class FakeMpu6050Bus:
             return
         rate = self.sample_rate()
         due = self._samples_made + dt * rate
-        count = int(math.floor(due)) - int(math.floor(self._samples_made))
+        count = math.floor(due) - math.floor(self._samples_made)
         self._samples_made = due
         if count <= 0:
             return

@@ -1,0 +1,192 @@
+"""The ``chassis-serial`` actuator: track speed commands out, encoder odometry in (protocol v1).
+
+Bring-up: open the port, STOP, GET_INFO (ticks per metre, track width, limits), SET_WATCHDOG,
+SET_STREAM. A worker thread decodes STATUS frames into :class:`~trenchbot.core.messages.WheelOdometry`
+and keeps the link alive: it repeats the last command every ``1 / keepalive_hz`` so the board's
+watchdog stays fed while the runtime is commanding, and sends zero speeds once no ``send`` has
+arrived for ``command_timeout_s`` (a host-side watchdog on top of the board's). ``stop()`` writes
+STOP at once from any state and never raises.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from typing import ClassVar
+
+from pydantic import Field
+from trenchbot.core.errors import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
+from trenchbot.core.kinds import Actuator
+from trenchbot.core.messages import TrackCommand
+from trenchbot.core.plugin import LifecycleState, PluginConfig
+from trenchbot.plugins.sensors.chassis import protocol as p
+from trenchbot.plugins.sensors.chassis.odometry import TrackOdometry
+from trenchbot.plugins.sensors.serial_link import SerialLink
+from trenchbot.plugins.sensors.threaded import ThreadedDevice
+
+
+class ChassisClient:
+    """Protocol v1 over one serial link: writes are locked (runtime thread and worker both send)."""
+
+    def __init__(self, link: SerialLink, *, timeout: float = 1.0) -> None:
+        self.link = link
+        self.timeout = timeout
+        self.decoder = p.FrameDecoder()
+        self._wlock = threading.Lock()
+
+    def send(self, frame: bytes) -> None:
+        with self._wlock:
+            self.link.write(frame)
+
+    def frames(self) -> list[p.Frame]:
+        return self.decoder.feed(self.link.read())
+
+    def request_info(self) -> p.Info:
+        self.send(p.get_info())
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline:
+            for frame in self.frames():
+                if frame.kind == p.INFO:
+                    return p.decode_info(frame)
+                if frame.kind == p.NACK:
+                    raise ProtocolError(f"chassis on {self.link.port!r} refused GET_INFO: NACK {p.decode_nack(frame)}")
+        raise DeviceTimeout(f"chassis controller on {self.link.port!r} did not answer GET_INFO within {self.timeout:.1f} s")
+
+
+class SerialChassis(ThreadedDevice, Actuator):
+    """Crawler chassis controller over serial (protocol v1): track speeds out, encoder odometry in."""
+
+    name: ClassVar[str] = "chassis-serial"
+
+    class Config(PluginConfig):
+        port: str = Field("/dev/ttyACM0", description="the sub-processor's serial port")
+        baudrate: int = 115200
+        response_timeout_s: float = Field(1.0, gt=0)
+        ticks_per_m: float | None = Field(None, gt=0, description="encoder ticks per metre of track (default: board's INFO)")
+        track_width: float | None = Field(None, gt=0, description="m (default: robot.track_width)")
+        watchdog_ms: int = Field(300, ge=50, le=5000, description="board stops the tracks after this silence")
+        status_hz: int = Field(50, ge=1, le=200, description="STATUS (odometry) rate")
+        keepalive_hz: float = Field(10.0, gt=0, description="re-send the last command this often")
+        command_timeout_s: float = Field(0.5, gt=0, description="host-side: no send() this long -> zero speeds")
+        status_timeout_s: float = Field(1.0, gt=0, description="no STATUS this long -> DeviceTimeout")
+        max_speed: float | None = Field(None, gt=0, description="m/s clamp (default: robot.max_linear_speed)")
+        frame_id: str = "odom"
+
+    config: Config
+
+    def on_configure(self) -> None:
+        self._init_worker_state()
+        c = self.config
+        self.link: SerialLink | None = None
+        self.client: ChassisClient | None = None
+        self.commands_sent = 0
+        self.stops_sent = 0
+        self.last_status: p.Status | None = None
+        self._command = TrackCommand(0.0, 0.0, 0.0)
+        self._command_time = -1.0
+        self.link = SerialLink(c.port, c.baudrate, timeout=0.02, what=f"chassis {self.instance_id!r} (chassis-serial)")
+        self.client = ChassisClient(self.link, timeout=c.response_timeout_s)
+        self.client.send(p.stop())
+        self.link.flush_input(0.01)
+        try:
+            self.info = self.client.request_info()
+        except DeviceTimeout as exc:
+            raise DeviceTimeout(f"chassis {self.instance_id!r}: {exc}") from None
+        ticks = c.ticks_per_m or float(self.info.ticks_per_m)
+        width = c.track_width or self.context.robot.track_width
+        self.odometry = TrackOdometry(ticks, width)
+        self.max_speed = c.max_speed or self.context.robot.max_linear_speed
+        self.client.send(p.set_watchdog(c.watchdog_ms))
+        self.client.send(p.set_stream(c.status_hz))
+
+    def on_activate(self) -> None:
+        self.odometry.reset_counts()
+        self.start_worker()
+
+    def on_deactivate(self) -> None:
+        self.stop()
+        self.stop_worker()
+        self.stop()
+
+    def on_close(self) -> None:
+        self.stop_worker()
+        link = getattr(self, "link", None)
+        if link is not None:
+            with contextlib.suppress(DeviceError):
+                if self.client is not None:
+                    self.client.send(p.stop())
+                    self.client.send(p.set_stream(0))
+            link.close()
+            self.link = None
+
+    # ------------------------------------------------------------------ actuator
+
+    def _speed_frame(self, command: TrackCommand) -> bytes:
+        limit = self.max_speed
+        left = max(-limit, min(limit, command.left))
+        right = max(-limit, min(limit, command.right))
+        return p.set_speed(round(left * 1000.0), round(right * 1000.0))
+
+    def send(self, command: TrackCommand) -> None:
+        if self.state is not LifecycleState.ACTIVE or self.client is None:
+            raise DeviceError(f"chassis {self.instance_id!r}: send() while {self.state.value}, not active")
+        self._command = command
+        self._command_time = time.monotonic()
+        self.client.send(self._speed_frame(command))
+        self.commands_sent += 1
+
+    def stop(self) -> None:
+        """STOP now; from any state, never raises (the port may already be gone)."""
+        self._command = TrackCommand(0.0, 0.0, 0.0)
+        self._command_time = -1.0
+        client = getattr(self, "client", None)
+        if client is None:
+            return
+        with contextlib.suppress(DeviceError):
+            client.send(p.stop())
+            self.stops_sent += 1
+
+    # ------------------------------------------------------------------ worker
+
+    def run_worker(self, stop: threading.Event) -> None:
+        c = self.config
+        assert self.client is not None
+        clock = self.context.clock
+        last_status = time.monotonic()
+        next_keepalive = time.monotonic()
+        stale_sent = False
+        while not stop.is_set():
+            try:
+                frames = self.client.frames()
+            except DeviceDisconnected as exc:
+                raise DeviceDisconnected(f"chassis {self.instance_id!r}: {exc}") from None
+            for frame in frames:
+                if frame.kind == p.STATUS:
+                    try:
+                        status = p.decode_status(frame)
+                    except ProtocolError:
+                        continue
+                    self.last_status = status
+                    if status.flags & p.FLAG_ENCODERS_RESET:
+                        self.odometry.reset_counts()
+                    self.publish(self.odometry.update(status.board_ms, status.left_ticks, status.right_ticks,
+                                                      clock.now(), c.frame_id))
+                    last_status = time.monotonic()
+            now = time.monotonic()
+            if now - last_status > c.status_timeout_s:
+                raise DeviceTimeout(
+                    f"chassis {self.instance_id!r} on {c.port!r}: no STATUS frame for {c.status_timeout_s:.1f} s"
+                )
+            if now >= next_keepalive:
+                next_keepalive = now + 1.0 / c.keepalive_hz
+                fresh = self._command_time >= 0 and now - self._command_time <= c.command_timeout_s
+                if fresh:
+                    self.client.send(self._speed_frame(self._command))
+                    stale_sent = False
+                elif not stale_sent:
+                    self.client.send(p.set_speed(0, 0))  # host watchdog: commands stopped coming
+                    stale_sent = True
+
+
+PLUGINS = [SerialChassis]

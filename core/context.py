@@ -11,6 +11,7 @@ import numpy as np
 from trenchbot.core.clock import Clock, SimulatedClock
 
 if TYPE_CHECKING:
+    from trenchbot.core.messages import Message
     from trenchbot.core.plugin import Plugin
     from trenchbot.core.profile import RobotSpec
 
@@ -49,6 +50,18 @@ class RuntimeContext:
         self.instances: dict[str, Plugin] = instances if instances is not None else {}
         self.log = logging.getLogger("trenchbot")
         self.shared: dict[str, Any] = {}
+        self.outbox: list[tuple[str, Message]] = []
+
+    def publish(self, source: str, message: Message) -> None:
+        """Hand a diagnostic message (a global path, DWA candidates...) to the run's observers.
+
+        The runtime delivers the outbox to observers after each tick; nothing else consumes it.
+        """
+        self.outbox.append((source, message))
+
+    def drain_outbox(self) -> list[tuple[str, Message]]:
+        out, self.outbox = self.outbox, []
+        return out
 
     def rng(self, key: str) -> np.random.Generator:
         digest = hashlib.sha256(f"{self.seed}:{key}".encode()).digest()

@@ -24,6 +24,7 @@ from trenchbot.core.errors import ConfigError, LifecycleError
 
 if TYPE_CHECKING:
     from trenchbot.core.context import RuntimeContext
+    from trenchbot.core.messages import Message
 
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9]*(-[a-z0-9]+)*$")
 
@@ -102,6 +103,10 @@ class Plugin:
 
             self._context = RuntimeContext()
         return self._context
+
+    def publish(self, message: Message) -> None:
+        """Send a diagnostic message to the run's observers (recorders, operator view)."""
+        self.context.publish(self.instance_id, message)
 
     # ------------------------------------------------------------------ lifecycle
 

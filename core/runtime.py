@@ -389,6 +389,11 @@ class Runtime:
                     ControlInput(stamp=t, pose=pose, velocity=self.last_command, path=None, scan=self.latest_scan)
                 )
                 self.command(command)
+        if self.context.outbox:
+            for source, message in self.context.drain_outbox():
+                self._counts[source] += 1
+                if self._bus is not None:
+                    self._bus.publish(source, message)
 
     def command(self, command: VelocityCommand) -> None:
         if self.chassis is None:
@@ -408,22 +413,30 @@ class Runtime:
                 continue
             for output in stage.process(message):
                 self.dispatch(iid, output, after=index)
+        if isinstance(message, FusedScan):
+            self.latest_scan = message.scan
+        elif isinstance(message, LaserScan) and from_device and not self._slam_takes_fused:
+            self.latest_scan = message
         slam = self.slam
         if slam is None:
             return
-        if isinstance(message, FusedScan):
-            self.latest_scan = message.scan
-            self.latest_pose = slam.add_scan(message).pose
-        elif isinstance(message, LaserScan) and from_device:
-            self.latest_scan = self.latest_scan if self._slam_takes_fused else message
-            if not self._slam_takes_fused:
-                self.latest_pose = slam.add_scan(message).pose
+        if isinstance(message, FusedScan) or (
+            isinstance(message, LaserScan) and from_device and not self._slam_takes_fused
+        ):
+            self._slam_scan(slam, message)
         elif isinstance(message, ImuSample):
             slam.add_imu(message)
         elif isinstance(message, WheelOdometry):
             slam.add_odometry(message)
         else:
             slam.add_message(message)
+
+    def _slam_scan(self, slam: Slam, scan: LaserScan | FusedScan) -> None:
+        estimate = slam.add_scan(scan)
+        self.latest_pose = estimate.pose
+        self._counts[slam.instance_id] += 1
+        if self._bus is not None:
+            self._bus.publish(slam.instance_id, estimate)
 
     # ------------------------------------------------------------------ context manager
 

@@ -1,0 +1,80 @@
+"""Message routing: perception stages by `inputs`, SLAM gets fused scans when a stage makes them."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from trenchbot.core.kinds import Perception, Slam
+from trenchbot.core.messages import FusedScan, Header, LaserScan, OccupancyGrid, Pose2D, PoseStamped
+
+
+class Doubler(Perception):
+    """Wraps every LIDAR scan as a fused scan with all slots from the LIDAR."""
+
+    name: ClassVar[str] = "to-fused"
+    inputs: ClassVar[tuple[type, ...]] = (LaserScan,)
+    outputs: ClassVar[tuple[type, ...]] = (FusedScan,)
+
+    def process(self, message):
+        return [FusedScan(message, np.ones(message.ranges.size, dtype=np.uint8))]
+
+
+class Counter(Slam):
+    """Counts the scans it is given, by type."""
+
+    name: ClassVar[str] = "scan-counter"
+
+    def on_configure(self):
+        self.seen: list[str] = []
+        self.imu = 0
+
+    def add_scan(self, scan):
+        self.seen.append(type(scan).__name__)
+        stamp = scan.scan.header.stamp if isinstance(scan, FusedScan) else scan.header.stamp
+        return PoseStamped(Header(stamp, "map"), Pose2D())
+
+    def add_imu(self, sample):
+        self.imu += 1
+
+    def pose(self):
+        return None
+
+    def map(self):
+        return OccupancyGrid(0.1, Pose2D(), np.zeros((1, 1)))
+
+    def trajectory(self):
+        return []
+
+
+def run(make_runtime, with_fusion: bool):
+    profile = {
+        "name": "routing",
+        "devices": {"chassis": {"type": "loopback-chassis"}, "lidar": {"type": "loopback-lidar"},
+                    "imu": {"type": "loopback-imu"}},
+        "chassis": "chassis",
+        "slam": {"type": "scan-counter"},
+        "mission": {"duration_s": 1.0},
+    }
+    if with_fusion:
+        profile["perception"] = {"fuse": {"type": "to-fused"}}
+    runtime = make_runtime(profile)
+    summary = runtime.run()
+    assert summary.status == "completed", summary.error
+    return runtime, summary
+
+
+def test_slam_gets_raw_scans_without_fusion(register_plugin, make_runtime):
+    register_plugin(Doubler, Counter)
+    runtime, summary = run(make_runtime, with_fusion=False)
+    slam = runtime.instances["slam"]
+    assert slam.seen == ["LaserScan"] * 10
+    assert slam.imu == 200
+    assert summary.messages["slam"] == 10
+
+
+def test_slam_gets_only_fused_scans_when_a_stage_fuses(register_plugin, make_runtime):
+    register_plugin(Doubler, Counter)
+    runtime, summary = run(make_runtime, with_fusion=True)
+    assert runtime.instances["slam"].seen == ["FusedScan"] * 10
+    assert summary.messages["fuse"] == 10

@@ -53,6 +53,8 @@ class Solution:
     reason: str = ""
     fallback_used: bool = False
     stats: dict[str, Any] = field(default_factory=dict)
+    #: the grid the smoothing step must keep clear of (default: the planning grid)
+    smooth_grid: np.ndarray | None = None
 
 
 class GridPlanner(Planner, abc.ABC):
@@ -115,7 +117,8 @@ class GridPlanner(Planner, abc.ABC):
             from trenchbot.plugins.planners.postprocess import smooth_path
 
             raw_inflections = inflection_count(waypoints)
-            waypoints = smooth_path(waypoints, grid, allow_corner=self.smooth_allows_corners)
+            keep_clear = grid if sol.smooth_grid is None else sol.smooth_grid
+            waypoints = smooth_path(waypoints, keep_clear, allow_corner=self.smooth_allows_corners)
         elapsed = (time.perf_counter() - t0) * 1000.0
         stats = dict(sol.stats)
         if not sol.found:
@@ -202,8 +205,7 @@ class GridPlanner(Planner, abc.ABC):
                         f"({self.inscribed_radius():.3f} m) of an obstacle", 255: "unknown space"}
                 raise error(f"{label} ({pose.x:.3f}, {pose.y:.3f}) m, cell (row {row}, col {col}) is "
                             f"{what.get(int(cm.cost[row, col]), 'blocked')}")
-        clearance = np.where(np.isfinite(cm.distance), cm.distance / grid.resolution - 0.5, np.inf)
-        clearance = np.maximum(clearance, 0.0)
+        clearance = cm.distance / grid.resolution
         result = self.plan_cells(blocked, cells["start"], cells["goal"],
                                  factor=cm.step_factor(self.config.cost_weight),
                                  resolution=grid.resolution, clearance=clearance)

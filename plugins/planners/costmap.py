@@ -9,7 +9,6 @@ cell centres, in metres. Planners treat cost >= 253 as blocked and may weight st
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -47,7 +46,8 @@ def inflation_costs(distance: np.ndarray, inscribed_radius: float, inflation_rad
                     cost_scaling_factor: float) -> np.ndarray:
     """Nav2 InflationLayer::computeCost over an array of distances (m)."""
     cost = np.zeros(distance.shape, dtype=np.uint8)
-    decay = (distance > inscribed_radius) & (distance <= inflation_radius)
+    inscribed_radius += 1e-9  # distances are multiples of the resolution: 3 * 0.05 must count as 0.15
+    decay = (distance > inscribed_radius) & (distance <= inflation_radius + 1e-9)
     values = MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor * (distance[decay] - inscribed_radius))
     cost[decay] = values.astype(np.uint8)
     cost[distance <= inscribed_radius] = INSCRIBED
@@ -76,18 +76,16 @@ def build_costmap(
     if unknown == "lethal":
         occupied = occupied | unknown_mask
     res = float(grid.resolution)
-    if not inflate:
-        distance = np.where(occupied, 0.0, np.inf)
-        cost = np.where(occupied, LETHAL, FREE).astype(np.uint8)
-    elif not occupied.any():
-        distance = np.full(data.shape, np.inf)
-        cost = np.zeros(data.shape, dtype=np.uint8)
-    else:
+    if occupied.any():
         from scipy.ndimage import distance_transform_edt
 
-        # only the band within the inflation radius matters; the EDT is exact everywhere
-        distance = distance_transform_edt(~occupied) * res
+        distance = np.asarray(distance_transform_edt(~occupied), dtype=np.float64) * res
+    else:
+        distance = np.full(data.shape, np.inf)
+    if inflate:
         cost = inflation_costs(distance, inscribed_radius, max(inflation_radius, inscribed_radius), cost_scaling_factor)
+    else:
+        cost = np.where(occupied, LETHAL, FREE).astype(np.uint8)
     if unknown == "blocked":
         cost = np.where(unknown_mask & (cost < INSCRIBED), NO_INFORMATION, cost).astype(np.uint8)
     return Costmap(cost, occupied, distance, res, inscribed_radius)

@@ -6,7 +6,8 @@ I.   Search scope: from each node only the 5 of 8 neighbour directions nearest t
 II.  Collision risk: no diagonal passes an occupied cell's corner (no corner cutting), and nodes
      within ``risk_margin_cells`` (Chebyshev) of an obstacle are deleted from the search, keeping
      a margin beyond the costmap's inflation (start and goal exempt).
-III. Smoothing: the paper's smoothing with strict (corner-free) line-of-sight checks.
+III. Smoothing: the paper's smoothing with strict (corner-free) line-of-sight checks against the
+     grid the search used (so the risk margin survives smoothing).
 
 A forward-only search can fail where a U-turn is needed. Then the planner falls back, in order,
 to the 8-neighbour search with the risk margin and to the 8-neighbour search without it, and says
@@ -84,7 +85,7 @@ class ForwardAStarPlanner(GridPlanner):
             if out.found:
                 reason = "" if index == 0 else f"{tried[0]} search failed; fell back to: {stage}"
                 return Solution(True, out.cells, expanded, reason=reason, fallback_used=index > 0,
-                                stats={"stage": stage, "stages_tried": tried, "cost": out.cost})
+                                stats={"stage": stage, "stages_tried": tried, "cost": out.cost}, smooth_grid=grid)
         return Solution(False, expanded=expanded, fallback_used=len(tried) > 1,
                         reason=f"goal unreachable: every search failed ({', '.join(tried)})",
                         stats={"stages_tried": tried})

@@ -170,7 +170,7 @@ class PathStats:
 
 
 def clearance_field(occupied: np.ndarray) -> np.ndarray:
-    """Per cell: distance (cells) from its centre to the nearest occupied cell, less half a cell.
+    """Per cell: distance (cells) from its centre to the nearest occupied cell's centre (Nav2's measure).
 
     0 for occupied cells; ``inf`` everywhere when nothing is occupied.
     """
@@ -178,8 +178,7 @@ def clearance_field(occupied: np.ndarray) -> np.ndarray:
         return np.full(occupied.shape, np.inf)
     from scipy.ndimage import distance_transform_edt
 
-    dist = distance_transform_edt(~occupied)
-    return np.where(occupied, 0.0, np.maximum(dist - 0.5, 0.0))
+    return np.asarray(distance_transform_edt(~occupied), dtype=np.float64)
 
 
 def path_stats(waypoints: np.ndarray, blocked: np.ndarray, clearance: np.ndarray | None = None) -> PathStats:

@@ -90,7 +90,3 @@ def build_costmap(
         cost = np.where(unknown_mask & (cost < INSCRIBED), NO_INFORMATION, cost).astype(np.uint8)
     return Costmap(cost, occupied, distance, res, inscribed_radius)
 
-
-def inscribed_cells(radius_m: float, resolution: float) -> int:
-    """How many whole cells the inscribed radius covers (for reports)."""
-    return math.floor(radius_m / resolution + 1e-9)

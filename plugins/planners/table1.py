@@ -113,12 +113,12 @@ def format_table(table: dict[str, Any]) -> str:
     lines = [f"scenes: {', '.join(s['name'] for s in table['scenes'])} "
              f"({table['scenes'][0]['size_cells'][0]}x{table['scenes'][0]['size_cells'][1]} cells at "
              f"{table['scenes'][0]['resolution']} m, start {table['scenes'][0]['start']}, goal {table['scenes'][0]['goal']}); "
-             f"RRT over {table["rrt_seeds"]} seeds, others {table["repeats"]} runs; time = median ms", head, "-" * len(head)]
+             f"RRT over {table['rrt_seeds']} seeds, others {table['repeats']} runs; time = median ms", head, "-" * len(head)]
     for row in table["rows"]:
         own, sm, paper = row["own"], row["smoothed"], row["paper"]
         risk = own["risk"] if row["planner"] != "rrt" else f"{own['high_risk_fraction']:.0%}"
         lines.append(
-            f"{row['planner']:15s} {str(row['scene']) + ' ' + row['scene_name']:12s} {own["time_ms_median"]:8.3f} "
+            f"{row['planner']:15s} {str(row['scene']) + ' ' + row['scene_name']:12s} {own['time_ms_median']:8.3f} "
             f"{paper['time_ms']:6.2f} | {own['inflections']:8.1f} {sm['inflections']:8.1f} {paper['inflections']:5d} | "
             f"{risk:>4s} {paper['risk']:>5s} | {own['corner_cuts']:5.1f} {own['min_clearance_m']:7.3f} "
             f"{own['length_m']:8.3f} {own['found']}/{own['runs']}"

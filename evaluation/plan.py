@@ -21,7 +21,7 @@ import importlib
 import importlib.metadata
 import itertools
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -33,6 +33,7 @@ from trenchbot.core.plugin import PluginKind
 from trenchbot.core.profile import apply_override, load_raw, parse_override, validate_profile
 from trenchbot.core.registry import PluginRegistry, default_registry
 from trenchbot.evaluation.spec import Axis, SweepSpec, expand_glob, resolve_file_ref
+from trenchbot.evaluation.worker import import_task
 
 IDENTITY_SCHEMA = 1
 
@@ -104,19 +105,6 @@ def module_distribution(module: str) -> str:
     if dists:
         return sorted(dists)[0]
     return "trenchbot" if top == "trenchbot" else "local"
-
-
-def import_task(path: str) -> Callable[[dict[str, Any]], Mapping[str, Any]]:
-    """``module:function`` -> the function. Raises ConfigError when it cannot be found."""
-    module_name, _, func_name = path.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ConfigError(f"cannot import task module {module_name!r}: {exc}", key_path="task") from None
-    func = getattr(module, func_name, None)
-    if not callable(func):
-        raise ConfigError(f"module {module_name!r} has no function {func_name!r}", key_path="task")
-    return func  # type: ignore[no-any-return]
 
 
 def _value_label(value: Any) -> str:

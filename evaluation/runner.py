@@ -162,18 +162,32 @@ class Sweep:
         pool_breaks = isinstance(engine, LocalEngine)
         attempts: dict[str, int] = {}
 
-        def submit(run: PlannedRun) -> None:
+        def submit(run: PlannedRun) -> bool:
             params = run.job_params(self.store.artifact_dir(run.run_id))
-            in_flight[engine.submit(execute_run, self.spec.task, params)] = run
+            try:
+                future = engine.submit(execute_run, self.spec.task, params)
+            except Exception as exc:
+                if pool_breaks and engine.is_lost_worker(exc):
+                    return False  # broken before we saw it: the pending futures tell which runs
+                raise
+            in_flight[future] = run
             attempts[run.run_id] = attempts.get(run.run_id, 0) + 1
+            return True
 
         while queue or suspects or in_flight:
+            refused = False
             if suspects:
-                if not in_flight:
-                    submit(suspects.popleft())
+                if not in_flight:  # a suspect runs alone, so that a crash names the culprit
+                    if submit(suspects[0]):
+                        suspects.popleft()
+                    else:
+                        refused = True
             else:
                 while queue and len(in_flight) < engine.capacity:
-                    submit(queue.popleft())
+                    if not submit(queue[0]):
+                        refused = True
+                        break
+                    queue.popleft()
             done, _ = cf.wait(list(in_flight), timeout=1.0, return_when=cf.FIRST_COMPLETED)
             lost: list[PlannedRun] = []
             alone = len(in_flight) == 1
@@ -211,6 +225,8 @@ class Sweep:
                     }, outcome, progress, engine, commit, attempts[culprit.run_id])
                 else:
                     suspects.extend(lost)
+            elif refused and not in_flight:
+                engine.rebuild()
 
     def _record(self, run: PlannedRun, payload: dict[str, Any], outcome: SweepOutcome, progress: SweepProgress,
                 engine: Engine, commit: str | None, attempt: int) -> None:

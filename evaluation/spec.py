@@ -246,7 +246,20 @@ def validate_spec(data: Mapping[str, Any], *, source: str = "<spec>") -> SweepSp
     try:
         return SweepSpec.model_validate(dict(data))
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc), source=source) from None
+        raise ConfigError(_format_errors(exc), source=source) from None
+
+
+def _format_errors(exc: ValidationError) -> str:
+    """Like core's formatter, but our own validators already put the key path into the message."""
+    lines = []
+    for err in exc.errors():
+        if err["type"] == "value_error":
+            path = ".".join(str(p) for p in err["loc"])
+            msg = str(err["msg"]).removeprefix("Value error, ")
+            lines.append(f"{path}: {msg}" if path else msg)
+        else:
+            lines.append(format_validation_error(ValidationError.from_exception_data(exc.title, [err])))  # type: ignore[list-item]
+    return "; ".join(lines)
 
 
 def load_spec(ref: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> tuple[SweepSpec, Path]:

@@ -13,16 +13,30 @@ Workers never write result files: the driver does, so no shared file system is n
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import socket
 import threading
 import time
 import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
-from trenchbot.core.errors import TrenchbotError
+from trenchbot.core.errors import ConfigError, TrenchbotError
+
+
+def import_task(path: str) -> Callable[[dict[str, Any]], Mapping[str, Any]]:
+    """``module:function`` -> the function. Raises ConfigError when it cannot be found."""
+    module_name, _, func_name = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ConfigError(f"cannot import task module {module_name!r}: {exc}", key_path="task") from None
+    func = getattr(module, func_name, None)
+    if not callable(func):
+        raise ConfigError(f"module {module_name!r} has no function {func_name!r}", key_path="task")
+    return func  # type: ignore[no-any-return]
 
 
 def _plain(value: Any, key: str) -> Any:
@@ -54,8 +68,6 @@ def clean_metrics(metrics: Any) -> dict[str, Any]:
 
 def execute_run(task: str, params: dict[str, Any]) -> dict[str, Any]:
     """Run one task call; never raises for a failure of the task itself."""
-    from trenchbot.evaluation.plan import import_task
-
     started = time.time()
     t0 = time.perf_counter()
     base: dict[str, Any] = {"host": socket.gethostname(), "pid": os.getpid(), "started_at": started}

@@ -10,6 +10,7 @@ are optional: pseudo-terminals and some adapters refuse the ioctl (hardware.md 1
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 
 import serial
@@ -106,5 +107,8 @@ class SerialLink:
 
 
 def _reason(exc: BaseException) -> str:
+    code = getattr(exc, "errno", None)
+    if isinstance(code, int) and code > 0:
+        return os.strerror(code)
     text = str(exc) or type(exc).__name__
     return text.splitlines()[0]

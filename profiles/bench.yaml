@@ -1,10 +1,14 @@
 extends: base
-description: The bench - simulated trench (until the simulator lands, the loopback corridor).
+description: The bench - the simulated 30 m straight trench with fake LIDAR, depth camera, IMU, chassis, environment and IR sensors.
 clock: simulated
 devices:
-  chassis: {type: loopback-chassis}
-  lidar: {type: loopback-lidar, params: {chassis: chassis}}
-  imu: {type: loopback-imu, params: {chassis: chassis}}
+  sim: {type: trench-sim, params: {world: straight-30}}
+  chassis: {type: fake-chassis, params: {sim: sim}}
+  lidar: {type: fake-lidar, params: {sim: sim}}
+  depth: {type: fake-depth, params: {sim: sim, rate_hz: 10}}
+  imu: {type: fake-imu, params: {sim: sim}}
+  env: {type: fake-env, params: {sim: sim}}
+  ir: {type: fake-ir, params: {sim: sim}}
 chassis: chassis
 slam: {type: dead-reckoning}
 mission:

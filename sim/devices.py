@@ -1,0 +1,398 @@
+"""Device plugins of the simulator: ``trench-sim`` and the fake sensors and chassis that read it.
+
+Each fake sits behind the same :class:`~trenchbot.core.kinds.Device` interface as its hardware
+driver (``read(until)`` returns the messages stamped up to ``until``) and finds the simulator by
+instance id (``params.sim``, default ``sim``). Sensor mounts come from the profile's robot spec.
+Every random stream is ``context.rng(instance_id)``: same seed, same data.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+from trenchbot.core.context import RuntimeContext
+from trenchbot.core.errors import DeviceError
+from trenchbot.core.kinds import Actuator, Device
+from trenchbot.core.messages import (
+    GAS_UNITS,
+    Attitude,
+    CameraIntrinsics,
+    GasReading,
+    GasSpecies,
+    Header,
+    HumidityReading,
+    Image,
+    ImuSample,
+    Message,
+    Pose2D,
+    PoseStamped,
+    TemperatureReading,
+    TrackCommand,
+    WaterLevelReading,
+    WheelOdometry,
+)
+from trenchbot.core.plugin import PluginConfig
+from trenchbot.sim.noise import depth_noise, lidar_noise
+from trenchbot.sim.sensors import (
+    ASTRA_HFOV_DEG,
+    ASTRA_VFOV_DEG,
+    backproject,
+    depth_image,
+    gas_at,
+    humidity_at,
+    scan_ranges,
+    temperature_at,
+)
+from trenchbot.sim.simulator import Simulation, make_depth, make_scan
+
+
+class TrenchSim(Device):
+    """The trench simulator (world, robot physics); publishes ground truth as frame 'ground_truth'."""
+
+    name: ClassVar[str] = "trench-sim"
+
+    class Config(PluginConfig):
+        world: str = Field("straight-30", description="world YAML path or built-in world name")
+        physics_rate_hz: float = Field(200.0, gt=0, description="physics and IMU base rate")
+        ground_truth_rate_hz: float = Field(50.0, ge=0, description="0 = do not publish ground truth")
+        start: tuple[float, float, float] | None = Field(
+            None, description="override the world's start: at (m), offset (m), heading (deg)"
+        )
+        base_slip: float = Field(0.02, ge=0, lt=1)
+        turn_slip: float = Field(0.10, ge=0, lt=1)
+        slip_noise: float = Field(0.02, ge=0)
+        history_s: float = Field(5.0, gt=0, description="how far back the fakes may ask for a state")
+
+    config: Config
+
+    def on_configure(self) -> None:
+        from trenchbot.sim.simulator import motion_params
+
+        c = self.config
+        robot = self.context.robot
+        motion = motion_params(robot, base_slip=c.base_slip, turn_slip=c.turn_slip, slip_noise=c.slip_noise)
+        self.sim = Simulation(
+            c.world,
+            robot,
+            rng=self.context.rng(self.instance_id),
+            physics_rate_hz=c.physics_rate_hz,
+            motion=motion,
+            start=c.start,
+            history_s=c.history_s,
+        )
+        self._gt_n = 0
+
+    def read(self, until: float) -> Sequence[Message]:
+        self.sim.advance_to(until)
+        out: list[Message] = []
+        rate = self.config.ground_truth_rate_hz
+        if rate <= 0:
+            return out
+        while (self._gt_n + 1) / rate <= until + 1e-9:
+            self._gt_n += 1
+            stamp = self._gt_n / rate
+            s = self.sim.state_at(stamp)
+            out.append(
+                PoseStamped(Header(stamp, "ground_truth"), Pose2D(s.x, s.y, s.yaw), Attitude(s.roll, s.pitch, s.yaw), s.z)
+            )
+        return out
+
+    def stats(self) -> dict[str, Any]:
+        return self.sim.stats.as_dict()
+
+
+class _SimFake(Device):
+    """Base of the fakes: finds the simulator instance, advances it, takes states from it."""
+
+    class Config(PluginConfig):
+        sim: str = Field("sim", description="instance id of the trench-sim device")
+
+    @classmethod
+    def contract_setup(cls, context: RuntimeContext) -> dict[str, Any]:
+        """For the contract tests: a small simulator peer under id 'sim'."""
+        if "sim" not in context.instances:
+            sim = TrenchSim({"world": "straight-10"}, context=context, instance_id="sim")
+            sim.setup()
+            context.instances["sim"] = sim
+        return {"sim": "sim"}
+
+    def on_configure(self) -> None:
+        self._sim_device = self.context.instance(self.config.sim, TrenchSim)  # type: ignore[attr-defined]
+        self.rng = self.context.rng(self.instance_id)
+        self._n = 0
+
+    @property
+    def sim(self) -> Simulation:
+        try:
+            return self._sim_device.sim
+        except AttributeError:
+            raise DeviceError(f"{self.instance_id}: simulator {self.config.sim!r} is not configured") from None  # type: ignore[attr-defined]
+
+    def _due(self, rate: float, until: float) -> list[float]:
+        """Stamps n / rate not yet produced, up to ``until``."""
+        self.sim.advance_to(until)
+        stamps = []
+        while (self._n + 1) / rate <= until + 1e-9:
+            self._n += 1
+            stamps.append(self._n / rate)
+        return stamps
+
+
+class FakeLidar(_SimFake):
+    """Simulated 2D LIDAR (RPLIDAR A2-like): 3D rays in the tilted scan plane, noise, dropouts."""
+
+    name: ClassVar[str] = "fake-lidar"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(10.0, gt=0)
+        beams: int = Field(720, ge=8)
+        range_min: float = Field(0.15, ge=0)
+        range_max: float = Field(12.0, gt=0)
+        sigma_m: float = Field(0.005, ge=0, description="range noise, constant part (m)")
+        sigma_frac: float = Field(0.005, ge=0, description="range noise, proportional part")
+        dropout: float = Field(0.01, ge=0, le=1, description="probability a beam returns nothing")
+        mount: str = Field("lidar", description="robot.sensors entry")
+        frame_id: str = "laser"
+
+    config: Config
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        mount = self.context.robot.mount(c.mount).transform()
+        out: list[Message] = []
+        for stamp in self._due(c.rate_hz, until):
+            state = self.sim.state_at(stamp)
+            ranges = scan_ranges(self.sim.scene, self.sim.body_pose(state), mount, stamp, beams=c.beams, range_max=c.range_max)
+            ranges = lidar_noise(ranges, self.rng, sigma_m=c.sigma_m, sigma_frac=c.sigma_frac, dropout=c.dropout)
+            out.append(make_scan(ranges, stamp, rate_hz=c.rate_hz, range_min=c.range_min, range_max=c.range_max, frame_id=c.frame_id))
+        return out
+
+
+class FakeDepth(_SimFake):
+    """Simulated depth camera (Astra Pro-like): 240 x 320 z-depth, noise growing with distance."""
+
+    name: ClassVar[str] = "fake-depth"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(30.0, gt=0)
+        width: int = Field(320, ge=8)
+        height: int = Field(240, ge=8)
+        hfov_deg: float = Field(ASTRA_HFOV_DEG, gt=0, lt=180)
+        vfov_deg: float = Field(ASTRA_VFOV_DEG, gt=0, lt=180)
+        range_min: float = Field(0.6, ge=0)
+        range_max: float = Field(8.0, gt=0)
+        sigma_a: float = Field(0.0012, ge=0, description="axial noise at 0.4 m (m)")
+        sigma_b: float = Field(0.0019, ge=0, description="axial noise growth (m per m^2)")
+        dropout: float = Field(0.005, ge=0, le=1)
+        mount: str = "depth"
+        frame_id: str = "camera_depth"
+
+    config: Config
+
+    def on_configure(self) -> None:
+        super().on_configure()
+        c = self.config
+        self.intrinsics = CameraIntrinsics.from_fov(c.width, c.height, c.hfov_deg, c.vfov_deg)
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        mount = self.context.robot.mount(c.mount).transform()
+        out: list[Message] = []
+        for stamp in self._due(c.rate_hz, until):
+            state = self.sim.state_at(stamp)
+            depth, _, _, _ = depth_image(self.sim.scene, self.sim.body_pose(state), mount, self.intrinsics, stamp,
+                                         far=c.range_max + 0.5)
+            depth = depth_noise(depth, self.rng, sigma_a=c.sigma_a, sigma_b=c.sigma_b, dropout=c.dropout)
+            out.append(make_depth(depth, self.intrinsics, stamp, range_min=c.range_min, range_max=c.range_max, frame_id=c.frame_id))
+        return out
+
+
+class FakeImu(_SimFake):
+    """Simulated IMU (MPU6050-like), 200 Hz: specific force and body rates with noise and bias walk."""
+
+    name: ClassVar[str] = "fake-imu"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(200.0, gt=0, description="at most the simulator's physics rate")
+        gyro_noise: float = Field(0.0009, ge=0, description="rad/s, 1 sigma per sample")
+        accel_noise: float = Field(0.04, ge=0, description="m/s^2, 1 sigma per sample")
+        gyro_bias: float = Field(0.001, ge=0, description="initial bias, 1 sigma per axis (rad/s)")
+        accel_bias: float = Field(0.02, ge=0, description="initial bias, 1 sigma per axis (m/s^2)")
+        gyro_bias_walk: float = Field(2e-5, ge=0, description="rad/s per sqrt(s)")
+        accel_bias_walk: float = Field(2e-4, ge=0, description="m/s^2 per sqrt(s)")
+        temperature_c: float | None = Field(None, description="report this die temperature (None = the trench air)")
+        mount: str = "imu"
+        frame_id: str = "imu"
+
+    config: Config
+
+    def on_configure(self) -> None:
+        super().on_configure()
+        c = self.config
+        self.bg = self.rng.normal(0.0, c.gyro_bias, 3) if c.gyro_bias > 0 else np.zeros(3)
+        self.ba = self.rng.normal(0.0, c.accel_bias, 3) if c.accel_bias > 0 else np.zeros(3)
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        rot = self.context.robot.mount(c.mount).transform().attitude.as_matrix().T  # body -> imu
+        stamps = self._due(c.rate_hz, until)
+        if not stamps:
+            return []
+        n = len(stamps)
+        dt = 1.0 / c.rate_hz
+        g_noise = self.rng.standard_normal((n, 3)) * c.gyro_noise
+        a_noise = self.rng.standard_normal((n, 3)) * c.accel_noise
+        g_walk = self.rng.standard_normal((n, 3)) * c.gyro_bias_walk * math.sqrt(dt)
+        a_walk = self.rng.standard_normal((n, 3)) * c.accel_bias_walk * math.sqrt(dt)
+        out: list[Message] = []
+        for i, stamp in enumerate(stamps):
+            s = self.sim.state_at(stamp)
+            self.bg = self.bg + g_walk[i]
+            self.ba = self.ba + a_walk[i]
+            g = rot @ np.array(s.gyro) + self.bg + g_noise[i]
+            a = rot @ np.array(s.accel) + self.ba + a_noise[i]
+            out.append(ImuSample(
+                Header(stamp, c.frame_id),
+                angular_velocity=(float(g[0]), float(g[1]), float(g[2])),
+                linear_acceleration=(float(a[0]), float(a[1]), float(a[2])),
+                temperature_c=c.temperature_c,
+            ))
+        return out
+
+
+class FakeChassis(_SimFake, Actuator):
+    """Simulated tracked chassis: track commands drive the sim robot; odometry from its encoders."""
+
+    name: ClassVar[str] = "fake-chassis"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(50.0, gt=0, description="odometry rate")
+        ticks_per_metre: float = Field(4000.0, gt=0, description="encoder resolution at the track")
+        scale_error_left: float = Field(0.004, description="encoder scale error of the left track (fraction)")
+        scale_error_right: float = Field(-0.003, description="encoder scale error of the right track (fraction)")
+        frame_id: str = "odom"
+
+    config: Config
+
+    def on_configure(self) -> None:
+        super().on_configure()
+        s = self.sim.state
+        self._odom = Pose2D(0.0, 0.0, 0.0)
+        self._ticks = (self._count(s.enc_left, self.config.scale_error_left), self._count(s.enc_right, self.config.scale_error_right))
+        self.commands: list[TrackCommand] = []
+        self.stops = 0
+
+    def _count(self, metres: float, error: float) -> int:
+        return math.floor(metres * (1 + error) * self.config.ticks_per_metre)
+
+    def send(self, command: TrackCommand) -> None:
+        self.commands.append(command)
+        self.sim.command(command.left, command.right)
+
+    def stop(self) -> None:
+        self.stops += 1
+        with contextlib.suppress(DeviceError):
+            self.sim.command(0.0, 0.0)
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        tw = self.context.robot.track_width
+        out: list[Message] = []
+        for stamp in self._due(c.rate_hz, until):
+            s = self.sim.state_at(stamp)
+            ticks = (self._count(s.enc_left, c.scale_error_left), self._count(s.enc_right, c.scale_error_right))
+            dl = (ticks[0] - self._ticks[0]) / c.ticks_per_metre
+            dr = (ticks[1] - self._ticks[1]) / c.ticks_per_metre
+            self._ticks = ticks
+            ds = (dl + dr) / 2
+            dyaw = (dr - dl) / tw
+            p = self._odom
+            mid = p.yaw + dyaw / 2
+            self._odom = Pose2D(p.x + ds * math.cos(mid), p.y + ds * math.sin(mid),
+                                math.atan2(math.sin(p.yaw + dyaw), math.cos(p.yaw + dyaw)))
+            period = 1.0 / c.rate_hz
+            out.append(WheelOdometry(Header(stamp, c.frame_id), self._odom, ds / period, dyaw / period, ticks[0], ticks[1]))
+        return out
+
+
+class FakeEnv(_SimFake):
+    """Simulated environment board: gas (CH4, CO, H2S, O2), temperature, humidity, water level."""
+
+    name: ClassVar[str] = "fake-env"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(1.0, gt=0)
+        gas_noise: float = Field(0.02, ge=0, description="relative noise of the gas readings")
+        temperature_noise_c: float = Field(0.1, ge=0)
+        humidity_noise: float = Field(0.5, ge=0, description="%RH")
+        water_noise_m: float = Field(0.002, ge=0)
+        sensor_height: float = Field(0.2, ge=0, description="air intake above the floor (m)")
+        frame_id: str = "base_link"
+
+    config: Config
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        scene = self.sim.scene
+        out: list[Message] = []
+        for stamp in self._due(c.rate_hz, until):
+            s = self.sim.state_at(stamp)
+            header = Header(stamp, c.frame_id)
+            gas = gas_at(scene, s.x, s.y)
+            for species in GasSpecies:
+                value = gas[species.value] * (1 + c.gas_noise * self.rng.standard_normal())
+                out.append(GasReading(header, species, max(0.0, float(value)), GAS_UNITS[species]))
+            temp = float(temperature_at(scene, np.array([s.x, s.y, s.z + c.sensor_height])))
+            out.append(TemperatureReading(header, temp + c.temperature_noise_c * float(self.rng.standard_normal())))
+            hum = humidity_at(scene, s.x, s.y) + c.humidity_noise * float(self.rng.standard_normal())
+            out.append(HumidityReading(header, float(min(100.0, max(0.0, hum)))))
+            water = s.water + c.water_noise_m * float(self.rng.standard_normal()) if s.water > 0 else 0.0
+            out.append(WaterLevelReading(header, max(0.0, float(water))))
+        return out
+
+
+class FakeIr(_SimFake):
+    """Simulated thermal camera: surface temperatures (deg C, 32FC1) of what the camera sees."""
+
+    name: ClassVar[str] = "fake-ir"
+
+    class Config(_SimFake.Config):
+        rate_hz: float = Field(2.0, gt=0)
+        width: int = Field(160, ge=4)
+        height: int = Field(120, ge=4)
+        hfov_deg: float = Field(57.0, gt=0, lt=180)
+        vfov_deg: float = Field(44.0, gt=0, lt=180)
+        noise_c: float = Field(0.1, ge=0, description="NETD-like pixel noise, deg C")
+        range_max: float = Field(10.0, gt=0)
+        mount: str = "ir"
+        frame_id: str = "camera_ir"
+
+    config: Config
+
+    def on_configure(self) -> None:
+        super().on_configure()
+        c = self.config
+        self.intrinsics = CameraIntrinsics.from_fov(c.width, c.height, c.hfov_deg, c.vfov_deg)
+
+    def read(self, until: float) -> Sequence[Message]:
+        c = self.config
+        mount = self.context.robot.mount(c.mount).transform()
+        out: list[Message] = []
+        for stamp in self._due(c.rate_hz, until):
+            state = self.sim.state_at(stamp)
+            depth, _, pos, rot = depth_image(self.sim.scene, self.sim.body_pose(state), mount, self.intrinsics, stamp,
+                                             far=c.range_max)
+            pts = backproject(depth, self.intrinsics, pos, rot)
+            temp = temperature_at(self.sim.scene, np.nan_to_num(pts, nan=0.0))
+            temp = np.where(np.isfinite(depth), temp, self.sim.world.temperature.ambient_c)
+            temp = temp + c.noise_c * self.rng.standard_normal(temp.shape)
+            out.append(Image(Header(stamp, c.frame_id), temp.astype(np.float32), "32FC1"))
+        return out
+
+
+PLUGINS = [TrenchSim, FakeLidar, FakeDepth, FakeImu, FakeChassis, FakeEnv, FakeIr]

@@ -12,7 +12,6 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.kinds import Device
 from trenchbot.core.messages import (
     GAS_UNITS,
@@ -45,6 +44,7 @@ class FieldEnv(Device):
         ambient_c: float = 18.0
         humidity: float = 70.0
         noise: float = Field(0.0, ge=0)
+        gas_off_after_s: float | None = Field(None, description="the gas sources vanish at this time (ventilation)")
 
     config: Config
 
@@ -56,9 +56,10 @@ class FieldEnv(Device):
     def x(self) -> float:
         return self.context.instance(self.config.chassis, LoopbackChassis).pose.x
 
-    def gas_at(self, x: float) -> dict[GasSpecies, float]:
+    def gas_at(self, x: float, t: float = 0.0) -> dict[GasSpecies, float]:
         values = {GasSpecies.CH4: 0.0, GasSpecies.CO: 0.0, GasSpecies.H2S: 0.0, GasSpecies.O2: 20.9}
-        for species, at, peak, spread in self.config.gas:
+        off = self.config.gas_off_after_s
+        for species, at, peak, spread in ([] if off is not None and t >= off else self.config.gas):
             values[GasSpecies(species)] += peak * math.exp(-0.5 * ((x - at) / spread) ** 2)
         return values
 
@@ -74,7 +75,7 @@ class FieldEnv(Device):
         while self._next <= until + 1e-12:
             h = Header(self._next, "env")
             n = self.config.noise
-            for species, value in self.gas_at(x).items():
+            for species, value in self.gas_at(x, self._next).items():
                 noisy = value + (float(self.rng.normal(0, n)) if n else 0.0)
                 out.append(GasReading(h, species, noisy, GAS_UNITS[species]))
             out.append(TemperatureReading(h, self.config.ambient_c))

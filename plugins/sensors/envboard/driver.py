@@ -54,10 +54,11 @@ def _minimalmodbus() -> Any:
 class EnvBoardClient:
     """One Modbus slave (the env board) on one port; every failure is a typed DeviceError."""
 
-    def __init__(self, port: str, slave: int = 1, *, baudrate: int = 9600, timeout: float = 0.3) -> None:
+    def __init__(self, port: str | Any, slave: int = 1, *, baudrate: int = 9600, timeout: float = 0.3) -> None:
+        """``port`` is a path, or any pyserial-like object (minimalmodbus accepts those too)."""
         mm = _minimalmodbus()
         self.mm = mm
-        self.port = port
+        self.port = port if isinstance(port, str) else str(getattr(port, "port", "serial object"))
         self.slave = slave
         import serial
 

@@ -7,6 +7,7 @@ timeouts), and after garbage it resynchronises: the valid frames that follow dec
 
 from __future__ import annotations
 
+import contextlib
 import struct
 import time
 from collections.abc import Callable
@@ -183,10 +184,8 @@ INFO_REPLY = p.DESCRIPTOR_INFO.encode() + p.DeviceInfo(0x28, 1, 29, 2, bytes(16)
 @given(noise=garbage)
 def test_get_info_raises_only_typed_errors_on_random_replies(noise: bytes) -> None:
     client = RplidarClient(ScriptedLink(lambda req: noise), timeout=0.05)  # type: ignore[arg-type]
-    try:
+    with contextlib.suppress(DeviceTimeout, ProtocolError):
         client.get_info()
-    except (DeviceTimeout, ProtocolError):
-        pass
 
 
 @FUZZ
@@ -205,10 +204,8 @@ def test_chassis_decoder_never_raises(data: bytes, sizes: list[int]) -> None:
     frames = feed_in_chunks(cp.FrameDecoder().feed, data, sizes)
     for frame in frames:  # whatever passed the CRC, the typed decoders only raise ProtocolError
         for decode in (cp.decode_status, cp.decode_info, cp.decode_set_speed, cp.decode_nack):
-            try:
+            with contextlib.suppress(ProtocolError):
                 decode(frame)
-            except ProtocolError:
-                pass
 
 
 @FUZZ
@@ -301,13 +298,11 @@ def good_reply(request: bytes) -> bytes:
 @given(noise=garbage, flip=flips)
 def test_env_driver_raises_only_typed_errors_then_recovers(noise: bytes, flip: list[tuple[int, int]]) -> None:
     replies = [noise, mutate(good_reply(b""), flip), b""]
-    calls = iter(replies + [good_reply(b"")])
+    calls = iter([*replies, good_reply(b"")])
     client = env_client(lambda req: next(calls))
     for _ in replies:
-        try:
+        with contextlib.suppress(DeviceTimeout, ProtocolError):
             client.read_inputs()
-        except (DeviceTimeout, ProtocolError):
-            pass
     assert client.read_inputs().sequence == 7  # the next valid answer decodes
 
 
@@ -365,11 +360,7 @@ def test_mpu6050_raises_only_device_errors_on_a_noisy_bus(seed: int, script: lis
 @given(data=st.binary(min_size=0, max_size=40))
 def test_mpu6050_sample_decoders_raise_only_protocol_errors(data: bytes) -> None:
     for decode in (mr.decode_burst, mr.decode_fifo_sample):
-        try:
+        with contextlib.suppress(ProtocolError):
             decode(data)
-        except ProtocolError:
-            pass
-    try:
+    with contextlib.suppress(ProtocolError):
         reg.decode_inputs(list(struct.unpack(f">{len(data) // 2}H", data[: len(data) // 2 * 2])))
-    except ProtocolError:
-        pass

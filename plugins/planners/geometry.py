@@ -10,7 +10,6 @@ entering it; a **collision** is a segment that enters an occupied cell.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -118,14 +117,27 @@ def _path_counts(blocked, pts):  # type: ignore[no-untyped-def]
     return corner, collide
 
 
+@nb.njit(cache=True)
+def _dense(pts):  # type: ignore[no-untyped-def]
+    total = 1
+    for i in range(pts.shape[0] - 1):
+        total += abs(pts[i + 1, 0] - pts[i, 0]) + abs(pts[i + 1, 1] - pts[i, 1])
+    out = np.empty((total, 2), dtype=np.int64)
+    out[0] = pts[0]
+    n = 1
+    for i in range(pts.shape[0] - 1):
+        seg = segment_cells(pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1])
+        for j in range(1, seg.shape[0]):
+            out[n] = seg[j]
+            n += 1
+    return out[:n].copy()
+
+
 def dense_cells(waypoints: np.ndarray) -> np.ndarray:
     """The 8-connected cell chain through every segment of a waypoint path (no repeated joints)."""
     if len(waypoints) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    parts = [waypoints[:1].astype(np.int64)]
-    for a, b in itertools.pairwise(waypoints):
-        parts.append(segment_cells(int(a[0]), int(a[1]), int(b[0]), int(b[1]))[1:])
-    return np.concatenate(parts)
+    return _dense(np.ascontiguousarray(waypoints, dtype=np.int64))
 
 
 def inflection_count(waypoints: np.ndarray) -> int:

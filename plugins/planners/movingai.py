@@ -100,7 +100,10 @@ def read_map(path: str | Path) -> GridMap:
     if header.get("type", "octile") != "octile":
         raise ConfigError(f"only 'type octile' maps are supported, got {header['type']!r}", source=str(path))
     height, width = int(header["height"]), int(header["width"])
-    body = lines[i : i + height]
+    rest = lines[i:]
+    while rest and not rest[-1].strip():
+        rest.pop()
+    body = rest[:height]
     if len(body) < height:
         raise ConfigError(f"map has {len(body)} rows, header says {height}", source=str(path))
     blocked = np.zeros((height, width), dtype=bool)

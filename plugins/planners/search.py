@@ -147,6 +147,24 @@ def _heuristic(kind: int, r: int, c: int, gr: int, gc: int) -> float:
 
 
 @nb.njit(cache=True)
+def _trace(parent, goal, cols):  # type: ignore[no-untyped-def]
+    n = 0
+    v = goal
+    while v != -1:
+        n += 1
+        v = parent[v]
+    out = np.empty((n, 2), dtype=np.int64)
+    v = goal
+    i = n - 1
+    while v != -1:
+        out[i, 0] = v // cols
+        out[i, 1] = v % cols
+        i -= 1
+        v = parent[v]
+    return out
+
+
+@nb.njit(cache=True)
 def _search_kernel(  # type: ignore[no-untyped-def]
     blocked,  # uint8[rows * cols], 1 = obstacle
     factor,  # float64[rows * cols] step-cost multiplier of the target cell, or empty
@@ -202,7 +220,7 @@ def _search_kernel(  # type: ignore[no-untyped-def]
         closed[u] = gen
         expanded += 1
         if u == goal:
-            return True, g[u], expanded
+            return _trace(parent, goal, cols), g[u], expanded
         ur = u // cols
         uc = u - ur * cols
         gu = g[u]
@@ -256,25 +274,7 @@ def _search_kernel(  # type: ignore[no-untyped-def]
                 hpos[v] = size
                 size += 1
                 _sift_up(size - 1, heap_node, heap_f, heap_h, hpos)
-    return False, math.inf, expanded
-
-
-@nb.njit(cache=True)
-def _trace(parent, goal, cols):  # type: ignore[no-untyped-def]
-    n = 0
-    v = goal
-    while v != -1:
-        n += 1
-        v = parent[v]
-    out = np.empty((n, 2), dtype=np.int64)
-    v = goal
-    i = n - 1
-    while v != -1:
-        out[i, 0] = v // cols
-        out[i, 1] = v % cols
-        i -= 1
-        v = parent[v]
-    return out
+    return np.zeros((0, 2), dtype=np.int64), math.inf, expanded
 
 
 _EMPTY_FACTOR = np.zeros(0, dtype=np.float64)
@@ -303,10 +303,8 @@ def grid_search(
     gen = ws.next_generation()
     s = int(start[0]) * cols + int(start[1])
     t = int(goal[0]) * cols + int(goal[1])
-    found, cost, expanded = _search_kernel(
+    cells, cost, expanded = _search_kernel(
         flat, fac, rows, cols, s, t, HEURISTICS[heuristic], weighted, forward, DIR_ROW, DIR_COL,
         ws.g, ws.parent, ws.seen, ws.closed, ws.hpos, ws.heap_node, ws.heap_f, ws.heap_h, gen,
     )
-    if not found:
-        return SearchOutcome(False, np.zeros((0, 2), dtype=np.int64), math.inf, int(expanded))
-    return SearchOutcome(True, _trace(ws.parent, t, cols), float(cost), int(expanded))
+    return SearchOutcome(len(cells) > 0, cells, float(cost), int(expanded))

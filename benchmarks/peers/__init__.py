@@ -1,0 +1,1 @@
+"""Peer planners written for the benchmarks (not part of trenchbot)."""

@@ -12,7 +12,8 @@ class LogOddsGrid:
     """Log-odds occupancy in a grid that grows in blocks as the robot explores.
 
     ``insert_scan`` marks the cells along each beam free and the end cell occupied (beams with
-    no return mark free space up to ``max_free_range``).
+    no return mark free space up to ``max_free_range``; returns beyond ``max_hit_range`` mark free
+    space up to that range and no hit).
     """
 
     def __init__(
@@ -24,11 +25,13 @@ class LogOddsGrid:
         clamp: float = 8.0,
         block: int = 128,
         max_free_range: float = 6.0,
+        max_hit_range: float = 30.0,
     ) -> None:
         self.resolution = resolution
         self.hit, self.miss, self.clamp = hit, miss, clamp
         self.block = block
         self.max_free_range = max_free_range
+        self.max_hit_range = max_hit_range
         self.logodds = np.zeros((block, block), dtype=np.float32)
         self.origin_cell = np.array([-block // 2, -block // 2])  # (col, row) of logodds[0, 0]
 
@@ -52,7 +55,11 @@ class LogOddsGrid:
         ranges = scan.ranges[::step].astype(np.float64)
         angles = scan.angles[::step] + sensor_pose.yaw
         valid = scan.valid_mask[::step]
+        # beams longer than max_hit_range: free space up to it, no hit (far returns smear the map)
+        far = valid & (ranges > self.max_hit_range)
+        valid = valid & ~far
         free_len = np.where(valid, ranges, np.minimum(self.max_free_range, scan.range_max))
+        free_len = np.where(far, self.max_hit_range, free_len)
         free_len = np.where(np.isfinite(free_len), free_len, 0.0)
         res = self.resolution
         ox, oy = sensor_pose.x / res, sensor_pose.y / res

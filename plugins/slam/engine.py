@@ -1,0 +1,632 @@
+"""The keyframe graph SLAM engine behind the ``adaptive`` and ``fixed-keyframe`` plugins.
+
+Per scan (paper section 3.3, Figure 7; ../shared/docs/paper-notes.md):
+
+1. **Prediction** P_I: the last pose moved by the wheel-odometry increment since the last scan
+   (constant velocity when there is no odometry), its heading increment replaced by the IMU's
+   when an IMU is present.
+2. **Tilt test** (adaptive policy, only with an IMU): AAE = angle between the keyframe's and the
+   current IMU attitude (roll and pitch; ``aae_mode="full"`` includes yaw). AAE >= theta -> the scan
+   is a registration failure: it is not registered or mapped, its pose is the prediction.
+3. **Registration** P_L: point-to-line ICP of the scan against a local submap (the last
+   ``submap_keyframes`` keyframes), with the prediction as a Gaussian prior. A match with too few
+   inliers also counts as a failure.
+4. **K consecutive failures** -> the engine is *degraded*: it carries the pose on IMU + wheel
+   odometry, counts the spell, and re-anchors on the next scan that passes both tests.
+5. **Keyframe**: ATE_trans = |translation of P0^-1 P_L| > tau (adaptive), or every ``tau`` metres
+   of odometry (fixed policy, no tilt test). A rotation larger than ``keyframe_yaw_deg`` also
+   makes a keyframe (rotation in place shows new structure).
+6. **Back end**: a keyframe pose graph with a registration factor, a wheel-odometry factor and
+   an IMU pre-integration (heading) factor between adjacent keyframes, and loop-closure factors
+   (correlative search + ICP against the submap around an older keyframe, Cauchy kernel).
+   After optimisation the submap and the map are rebuilt from the optimised keyframes, and every
+   scan's pose is its keyframe's optimised pose composed with its registered offset.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, WheelOdometry
+from trenchbot.plugins.slam.geometry import between, compose, rot, transform_points, wrap
+from trenchbot.plugins.slam.grid_map import LogOddsGrid
+from trenchbot.plugins.slam.imu import ImuTracker, rotation_angle, tilt_angle
+from trenchbot.plugins.slam.pose_graph import Factor, PoseGraph
+from trenchbot.plugins.slam.scan_matching import (
+    LikelihoodField,
+    PointSubmap,
+    correlative_search,
+    icp_point_to_line,
+    scan_points,
+    voxel_filter,
+)
+
+
+class EngineConfig(BaseModel):
+    """Parameters of the engine; the SLAM plugins expose them as their Config."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    # keyframe policy (paper eqs. 10-11)
+    policy: Literal["adaptive", "fixed"] = Field("adaptive", description="adaptive (paper) or fixed spacing")
+    theta_deg: float | None = Field(5.0, gt=0, description="AAE threshold (deg); null = tilt test off")
+    tau_m: float = Field(0.2, gt=0, description="ATE_trans threshold / fixed keyframe spacing (m)")
+    k_failures: int = Field(10, ge=1, description="consecutive failures before the degraded state")
+    aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
+    keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
+    use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
+    use_odometry: bool = Field(True, description="use wheel odometry for prediction and odometry factors")
+    # front end
+    min_range: float = Field(0.1, ge=0)
+    max_range: float = Field(30.0, gt=0, description="beams beyond this are not registered")
+    scan_voxel: float = Field(0.0, ge=0, description="voxel filter of the scan before ICP (0 = off)")
+    submap_keyframes: int = Field(20, ge=1)
+    submap_voxel: float = Field(0.05, gt=0)
+    icp_iterations: int = Field(25, ge=1)
+    icp_max_distance: float = Field(0.6, gt=0, description="initial correspondence gate (m)")
+    icp_min_distance: float = Field(0.15, gt=0, description="final correspondence gate (m)")
+    icp_huber: float = Field(0.04, gt=0)
+    icp_sigma: float = Field(0.05, gt=0, description="point-to-line noise used for the information (m)")
+    min_inlier_fraction: float = Field(0.35, ge=0, le=1)
+    recover_below: float = Field(0.8, ge=0, le=1, description="inlier fraction that triggers a correlative search")
+    recover_window_xy: float = Field(0.5, gt=0)
+    recover_window_yaw_deg: float = Field(15.0, gt=0)
+    max_correction_m: float = Field(1.0, gt=0, description="larger ICP corrections of the prediction = failure")
+    # motion model (1 sigma)
+    odom_sigma_xy: float = Field(0.02, gt=0, description="m")
+    odom_sigma_xy_per_m: float = Field(0.1, ge=0)
+    odom_sigma_yaw: float = Field(math.radians(1.0), gt=0, description="rad")
+    odom_sigma_yaw_per_rad: float = Field(0.1, ge=0)
+    odom_reject_sigmas: float = Field(4.0, gt=0, description="odometry factors this far from a good registration are dropped")
+    registration_floor_xy: float = Field(0.01, gt=0, description="registration factor sigma floor (m)")
+    registration_floor_yaw: float = Field(math.radians(0.3), gt=0)
+    registration_info_scale: float = Field(0.1, gt=0, description="ICP information is scaled by this")
+    # loop closure
+    loop_closure: bool = True
+    loop_every: int = Field(2, ge=1, description="try a loop closure every n-th keyframe")
+    loop_min_gap_m: float = Field(10.0, ge=0, description="travel between a keyframe and its loop candidates")
+    loop_search_radius: float = Field(4.0, gt=0)
+    loop_window_xy: float = Field(1.0, gt=0)
+    loop_window_yaw_deg: float = Field(12.0, gt=0)
+    loop_min_score: float = Field(0.55, ge=0, le=1)
+    loop_min_inliers: float = Field(0.6, ge=0, le=1)
+    loop_submap_half: int = Field(6, ge=1, description="keyframes either side of the candidate")
+    loop_min_conditioning: float = Field(0.2, ge=0, le=1, description="min/max eigenvalue of the match's xy information")
+    loop_max_correction_m: float = Field(0.2, gt=0, description="loop corrections beyond this + drift are rejected")
+    loop_drift_per_m: float = Field(0.01, ge=0, description="allowed drift per metre travelled since the candidate")
+    loop_max_correction_deg: float = Field(2.0, gt=0)
+    loop_drift_deg_per_m: float = Field(0.02, ge=0)
+    loop_sigma_xy: float = Field(0.05, gt=0)
+    loop_sigma_yaw: float = Field(math.radians(1.0), gt=0)
+    loop_kernel_scale: float = Field(1.0, gt=0, description="Cauchy scale in sigmas")
+    optimize_every: int = Field(10, ge=1, description="keyframes between optimisations once a loop is pending")
+    backend: Literal["auto", "scipy", "gtsam"] = "scipy"
+    # map
+    map_resolution: float = Field(0.05, gt=0)
+    map_max_range: float = Field(20.0, gt=0)
+
+
+@dataclass(slots=True)
+class Keyframe:
+    index: int
+    scan_index: int
+    stamp: float
+    points: np.ndarray  # scan frame, voxelised
+    scan: LaserScan
+    odom: np.ndarray | None
+    attitude: np.ndarray | None
+    travelled: float  # odometry / estimate path length at this keyframe
+
+
+@dataclass(slots=True)
+class ScanRecord:
+    stamp: float
+    keyframe: int  # -1 before the first keyframe
+    offset: np.ndarray  # pose relative to the keyframe (front-end estimate)
+    status: str  # keyframe | registered | tilted | failed | first
+    inliers: float = float("nan")  # ICP inlier fraction (nan when not registered)
+
+
+@dataclass
+class EngineStats:
+    scans: int = 0
+    keyframes: int = 0
+    registered: int = 0
+    tilt_failures: int = 0
+    registration_failures: int = 0
+    degraded_spells: int = 0
+    degraded_scans: int = 0
+    recoveries: int = 0
+    second_hypotheses: int = 0
+    loops_degenerate: int = 0
+    loops_inconsistent: int = 0
+    loop_attempts: int = 0
+    loop_closures: int = 0
+    loops_rejected_by_kernel: int = 0
+    optimizations: int = 0
+    imu_factors: int = 0
+    odometry_factors: int = 0
+    odometry_rejected: int = 0
+    scan_times_ms: list[float] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+class GraphSlamEngine:
+    """See the module docstring. Feed ``add_imu`` / ``add_odometry`` / ``add_scan`` in stamp order."""
+
+    def __init__(self, config: EngineConfig, *, lidar_offset: np.ndarray | None = None) -> None:
+        self.config = config
+        self.lidar_offset = np.zeros(3) if lidar_offset is None else np.asarray(lidar_offset, float)
+        self.graph = PoseGraph()
+        self.keyframes: list[Keyframe] = []
+        self.scans: list[ScanRecord] = []
+        self.stats = EngineStats()
+        self.imu = ImuTracker()
+        self._odom_t: list[float] = []
+        self._odom_p: list[np.ndarray] = []
+        self._last_pose: np.ndarray | None = None
+        self._last_stamp: float | None = None
+        self._last_odom: np.ndarray | None = None
+        self._velocity = np.zeros(3)  # per second, body frame (no-odometry prediction)
+        self._submap: PointSubmap | None = None
+        self._submap_field: LikelihoodField | None = None
+        self._failures = 0
+        self._degraded = False
+        self._travelled = 0.0
+        self._loop_fields: dict[int, tuple[LikelihoodField, PointSubmap]] = {}
+        self._pending_loops = 0
+        self._since_opt = 0
+        self._tilt_warned = False
+        self.loop_log: list[tuple[Any, ...]] = []
+        self.debug: list[dict[str, Any]] | None = None
+        self._recovered = False
+
+    # ------------------------------------------------------------------ inputs
+
+    def add_imu(self, sample: ImuSample) -> None:
+        if self.config.use_imu:
+            self.imu.add(sample)
+
+    def add_attitude(self, estimate: AttitudeEstimate) -> None:
+        if self.config.use_imu:
+            self.imu.add_attitude(estimate)
+
+    def add_odometry(self, odom: WheelOdometry) -> None:
+        if not self.config.use_odometry:
+            return
+        t = float(odom.header.stamp)
+        p = np.array([odom.pose.x, odom.pose.y, odom.pose.yaw])
+        if not np.all(np.isfinite(p)) or (self._odom_t and t < self._odom_t[-1]):
+            return
+        if self._odom_t and t == self._odom_t[-1]:
+            self._odom_p[-1] = p
+            return
+        self._odom_t.append(t)
+        self._odom_p.append(p)
+        if len(self._odom_t) > 20000:
+            del self._odom_t[:10000], self._odom_p[:10000]
+
+    def odometry_at(self, t: float) -> np.ndarray | None:
+        """Odometry pose interpolated at ``t`` (held at the ends within 0.2 s), or None."""
+        ts = self._odom_t
+        if not ts or t < ts[0] - 0.2 or t > ts[-1] + 0.2:
+            return None
+        k = int(np.searchsorted(ts, t))
+        if k <= 0:
+            return self._odom_p[0].copy()
+        if k >= len(ts):
+            return self._odom_p[-1].copy()
+        t0, t1 = ts[k - 1], ts[k]
+        a = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        p0, p1 = self._odom_p[k - 1], self._odom_p[k]
+        d = between(p0, p1)
+        return compose(p0, d * a)
+
+    @property
+    def degraded(self) -> bool:
+        return self._degraded
+
+    @property
+    def imu_active(self) -> bool:
+        return self.config.use_imu and self.imu.active
+
+    # ------------------------------------------------------------------ per scan
+
+    def add_scan(self, scan: LaserScan) -> np.ndarray:
+        """Process one scan; returns its (front-end) robot pose in the map frame."""
+        start = time.perf_counter()
+        cfg = self.config
+        t = float(scan.header.stamp)
+        pts = scan_points(scan, min_range=cfg.min_range, max_range=cfg.max_range)
+        if cfg.scan_voxel > 0:
+            pts = voxel_filter(pts, cfg.scan_voxel)
+        pts = transform_points(self.lidar_offset, pts) if np.any(self.lidar_offset) else pts
+        odom = self.odometry_at(t)
+        if self._last_pose is None:
+            pose = np.zeros(3)
+            self._new_keyframe(scan, pts, t, pose, odom, None, first=True)
+            self._finish_scan(t, pose, odom, start)
+            return pose
+        predicted, prior_info, delta = self._predict(t, odom)
+        attitude = self.imu.attitude() if self.imu_active else None
+        status = "registered"
+        pose = predicted
+        self._recovered = False
+        result = None
+        tilted = self._tilt_failed(attitude)
+        if tilted:
+            status = "tilted"
+            self.stats.tilt_failures += 1
+        elif pts.shape[0] < 10 or self._submap is None:
+            status = "failed"
+        else:
+            result = self._icp(pts, self._submap, predicted, predicted, prior_info)
+            # second hypothesis: constant velocity (odometry goes stale, then jumps, on real logs)
+            alt = self._constant_velocity(t)
+            if alt is not None and (math.hypot(*(alt[:2] - predicted[:2])) > 0.05
+                                    or abs(wrap(alt[2] - predicted[2])) > math.radians(2.0)):
+                weak = prior_info * 0.01
+                second = self._icp(pts, self._submap, alt, alt, weak)
+                self.stats.second_hypotheses += 1
+                if second.inlier_fraction > result.inlier_fraction + 0.02:
+                    result, predicted, prior_info = second, alt, weak
+            if result.inlier_fraction < cfg.recover_below:
+                result = self._recover(pts, predicted, prior_info, result)
+            correction = math.hypot(*(result.pose[:2] - predicted[:2]))
+            if result.inlier_fraction < cfg.min_inlier_fraction or correction > cfg.max_correction_m:
+                status = "failed"
+            else:
+                pose = result.pose
+        if status in ("tilted", "failed"):
+            if status == "failed":
+                self.stats.registration_failures += 1
+            self._failures += 1
+            if self._failures >= cfg.k_failures and not self._degraded:
+                self._degraded = True
+                self.stats.degraded_spells += 1
+            if self._degraded:
+                self.stats.degraded_scans += 1
+        else:
+            self.stats.registered += 1
+            self._failures = 0
+            self._degraded = False
+        kf = self.keyframes[-1]
+        kf_pose = self.graph.poses[kf.index]
+        offset = between(kf_pose, pose)
+        make_kf = False
+        if status == "registered":
+            if cfg.policy == "adaptive":
+                make_kf = math.hypot(offset[0], offset[1]) > cfg.tau_m
+            else:
+                moved = self._odom_travel(kf, odom, offset)
+                make_kf = moved >= cfg.tau_m
+            make_kf = make_kf or abs(offset[2]) > math.radians(cfg.keyframe_yaw_deg)
+        elif status == "failed" and cfg.policy == "fixed" and result is None and pts.shape[0] >= 10:
+            make_kf = False
+        self._travelled += math.hypot(delta[0], delta[1])
+        quality = result.inlier_fraction if result is not None else float("nan")
+        if self.debug is not None:
+            self.debug.append({"scan": len(self.scans), "pred": predicted, "pose": pose, "status": status,
+                               "inliers": quality, "recovered": self._recovered})
+        if make_kf:
+            self._new_keyframe(scan, pts, t, pose, odom, result)
+            self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
+        else:
+            self.scans.append(ScanRecord(t, kf.index, offset, status, quality))
+        self._finish_scan(t, pose, odom, start, append=False)
+        return pose
+
+    def _icp(self, pts: np.ndarray, submap: PointSubmap, start: np.ndarray, predicted: np.ndarray,
+             prior_info: np.ndarray | None) -> Any:
+        cfg = self.config
+        return icp_point_to_line(
+            pts, submap, start,
+            max_iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance,
+            min_distance=cfg.icp_min_distance, huber=cfg.icp_huber, sigma=cfg.icp_sigma,
+            prior=predicted if prior_info is not None else None, prior_information=prior_info,
+        )
+
+    def _recover(self, pts: np.ndarray, predicted: np.ndarray, prior_info: np.ndarray, first: Any) -> Any:
+        """A poor ICP match: search a window on the submap's likelihood field, refine, keep the better."""
+        cfg = self.config
+        self.stats.recoveries += 1
+        assert self._submap is not None
+        if self._submap_field is None:
+            self._submap_field = LikelihoodField(self._submap.points, resolution=0.05, sigma=0.1)
+        _, guess = correlative_search(
+            self._submap_field, pts, predicted, window_xy=cfg.recover_window_xy,
+            window_yaw=math.radians(cfg.recover_window_yaw_deg), step_yaw=math.radians(0.5),
+        )
+        second = self._icp(pts, self._submap, guess, predicted, prior_info * 0.01)
+        self._recovered = second.inlier_fraction > first.inlier_fraction
+        return second if self._recovered else first
+
+    def _odom_travel(self, kf: Keyframe, odom: np.ndarray | None, offset: np.ndarray) -> float:
+        if odom is not None and kf.odom is not None:
+            return float(np.hypot(*between(kf.odom, odom)[:2]))
+        return float(np.hypot(offset[0], offset[1]))
+
+    def _tilt_failed(self, attitude: np.ndarray | None) -> bool:
+        cfg = self.config
+        if cfg.policy != "adaptive" or cfg.theta_deg is None:
+            return False
+        if attitude is None:
+            if not self._tilt_warned:
+                self._tilt_warned = True
+                self.stats.notes.append("no IMU in the data: the tilt (AAE) test is skipped")
+            return False
+        ref = self.keyframes[-1].attitude
+        if ref is None:
+            return False
+        aae = tilt_angle(ref, attitude) if cfg.aae_mode == "tilt" else rotation_angle(ref, attitude)
+        return aae >= math.radians(cfg.theta_deg)
+
+    def _constant_velocity(self, t: float) -> np.ndarray | None:
+        if self._last_pose is None or self._last_stamp is None:
+            return None
+        delta = self._velocity * max(t - self._last_stamp, 0.0)
+        imu_yaw = self.imu.heading_delta(self._last_stamp, t) if self.imu_active else None
+        if imu_yaw is not None:
+            delta[2] = imu_yaw
+        return compose(self._last_pose, delta)
+
+    def _predict(self, t: float, odom: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cfg = self.config
+        assert self._last_pose is not None and self._last_stamp is not None
+        dt = max(t - self._last_stamp, 0.0)
+        if odom is not None and self._last_odom is not None:
+            delta = between(self._last_odom, odom)
+            have_odom = True
+        else:
+            delta = self._velocity * dt
+            have_odom = False
+        imu_yaw = self.imu.heading_delta(self._last_stamp, t) if self.imu_active else None
+        if imu_yaw is not None:
+            delta = delta.copy()
+            delta[2] = imu_yaw
+        predicted = compose(self._last_pose, delta)
+        dist = math.hypot(delta[0], delta[1])
+        sxy = cfg.odom_sigma_xy + cfg.odom_sigma_xy_per_m * dist
+        syaw = cfg.odom_sigma_yaw + cfg.odom_sigma_yaw_per_rad * abs(delta[2])
+        if not have_odom:
+            sxy *= 10.0  # a constant-velocity guess is a weak prior
+            if imu_yaw is None:
+                syaw *= 10.0
+        if imu_yaw is not None:
+            syaw = min(syaw, math.radians(0.5) + 0.02 * abs(delta[2]))
+        # prior in the map frame: rotate the body-frame xy covariance
+        r = rot(self._last_pose[2])
+        cov = np.zeros((3, 3))
+        cov[:2, :2] = r @ np.diag([sxy**2, sxy**2]) @ r.T
+        cov[2, 2] = syaw**2
+        return predicted, np.linalg.inv(cov), delta
+
+    def _finish_scan(self, t: float, pose: np.ndarray, odom: np.ndarray | None, start: float,
+                     append: bool = True) -> None:
+        if append:
+            self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "first"))
+        if self._last_pose is not None and self._last_stamp is not None and t > self._last_stamp:
+            self._velocity = between(self._last_pose, pose) / (t - self._last_stamp)
+        self._last_pose = pose
+        self._last_stamp = t
+        self._last_odom = odom
+        self.stats.scans += 1
+        self.stats.scan_times_ms.append((time.perf_counter() - start) * 1000.0)
+
+    # ------------------------------------------------------------------ keyframes
+
+    def _new_keyframe(self, scan: LaserScan, pts: np.ndarray, t: float, pose: np.ndarray,
+                      odom: np.ndarray | None, result: Any, first: bool = False) -> None:
+        cfg = self.config
+        index = self.graph.add_node(pose)
+        attitude = self.imu.attitude() if self.imu_active else None
+        kf = Keyframe(index, len(self.scans), t, voxel_filter(pts, cfg.submap_voxel * 0.5), scan, odom,
+                      attitude, self._travelled)
+        self.keyframes.append(kf)
+        self.stats.keyframes += 1
+        if not first:
+            prev = self.keyframes[-2]
+            self._add_chain_factors(prev, kf, result)
+            if cfg.loop_closure and len(self.keyframes) % cfg.loop_every == 0:
+                self._try_loop_closure(kf)
+            self._since_opt += 1
+            if self._pending_loops and self._since_opt >= cfg.optimize_every:
+                self.optimize()
+        self._rebuild_submap()
+
+    def _add_chain_factors(self, prev: Keyframe, kf: Keyframe, result: Any) -> None:
+        cfg = self.config
+        p_prev = self.graph.poses[prev.index]
+        p_new = self.graph.poses[kf.index]
+        z = between(p_prev, p_new)
+        # registration factor: ICP information (map frame) moved to the previous keyframe's frame
+        b = np.eye(3)
+        b[:2, :2] = rot(p_new[2])  # between-factor errors live in the frame of the measured pose
+        if result is not None and np.any(result.information):
+            info_world = result.information * cfg.registration_info_scale
+            info_rel = b.T @ info_world @ b
+            cov = np.linalg.inv(info_rel + 1e-6 * np.eye(3))
+        else:
+            cov = np.diag([0.1**2, 0.1**2, math.radians(5) ** 2])
+        cov = cov + np.diag([cfg.registration_floor_xy**2] * 2 + [cfg.registration_floor_yaw**2])
+        self.graph.add_factor(Factor(prev.index, kf.index, z, np.linalg.inv(cov), "registration"))
+        if cfg.use_odometry and prev.odom is not None and kf.odom is not None:
+            zo = between(prev.odom, kf.odom)
+            dist = math.hypot(zo[0], zo[1])
+            sxy = cfg.odom_sigma_xy + cfg.odom_sigma_xy_per_m * dist
+            syaw = cfg.odom_sigma_yaw + cfg.odom_sigma_yaw_per_rad * abs(zo[2])
+            info = np.diag([1 / sxy**2, 1 / sxy**2, 1 / syaw**2])
+            disagreement = between(z, zo)
+            if result is not None and (math.hypot(disagreement[0], disagreement[1]) > cfg.odom_reject_sigmas * sxy
+                                       or abs(disagreement[2]) > cfg.odom_reject_sigmas * syaw):
+                # stale or slipping odometry contradicts a good registration: leave it out
+                self.stats.odometry_rejected += 1
+            else:
+                self.graph.add_factor(Factor(prev.index, kf.index, zo, info, "odometry", "cauchy", 2.0))
+                self.stats.odometry_factors += 1
+        if self.imu_active:
+            yaw = self.imu.yaw_delta(prev.stamp, kf.stamp)
+            if yaw is not None:
+                dyaw, var = yaw
+                # heading only: x, y left free (tiny information keeps the block positive definite)
+                zi = np.array([z[0], z[1], dyaw])
+                info = np.diag([1e-6, 1e-6, 1.0 / max(var, 1e-8)])
+                self.graph.add_factor(Factor(prev.index, kf.index, zi, info, "imu"))
+                self.stats.imu_factors += 1
+
+    def _rebuild_submap(self) -> None:
+        cfg = self.config
+        chunk = []
+        for kf in self.keyframes[-cfg.submap_keyframes:]:
+            chunk.append(transform_points(self.graph.poses[kf.index], kf.points))
+        self._submap = PointSubmap(np.vstack(chunk), voxel=cfg.submap_voxel)
+        self._submap_field = None
+
+    # ------------------------------------------------------------------ loop closure
+
+    def _try_loop_closure(self, kf: Keyframe) -> None:
+        cfg = self.config
+        poses = self.graph.poses
+        here = poses[kf.index]
+        travelled = np.array([k.travelled for k in self.keyframes])
+        eligible = np.flatnonzero(travelled < kf.travelled - cfg.loop_min_gap_m)
+        if eligible.size == 0:
+            return
+        d = np.hypot(poses[eligible, 0] - here[0], poses[eligible, 1] - here[1])
+        near = eligible[d < cfg.loop_search_radius]
+        if near.size == 0:
+            return
+        cand = int(near[np.argmin(d[d < cfg.loop_search_radius])])
+        self.stats.loop_attempts += 1
+        field_, submap = self._loop_submap(cand)
+        score, guess = correlative_search(
+            field_, kf.points, here, window_xy=cfg.loop_window_xy,
+            window_yaw=math.radians(cfg.loop_window_yaw_deg),
+        )
+        if score < cfg.loop_min_score:
+            return
+        result = icp_point_to_line(
+            kf.points, submap, guess, max_iterations=30, max_distance=0.3, min_distance=0.1,
+            huber=cfg.icp_huber, sigma=cfg.icp_sigma,
+        )
+        if result.inlier_fraction < cfg.loop_min_inliers or math.hypot(*(result.pose[:2] - guess[:2])) > 0.3:
+            return
+        eig = np.linalg.eigvalsh(result.information[:2, :2])
+        if eig[0] < cfg.loop_min_conditioning * eig[1]:
+            self.stats.loops_degenerate += 1  # a corridor: no constraint along it
+            return
+        gap = kf.travelled - self.keyframes[cand].travelled
+        correction = between(here, result.pose)
+        if (math.hypot(correction[0], correction[1]) > cfg.loop_max_correction_m + cfg.loop_drift_per_m * gap
+                or abs(correction[2]) > math.radians(cfg.loop_max_correction_deg + cfg.loop_drift_deg_per_m * gap)):
+            self.stats.loops_inconsistent += 1
+            return
+        center = self.keyframes[cand].index
+        z = between(poses[center], result.pose)
+        self.loop_log.append((kf.index, center, between(here, result.pose), score, result.inlier_fraction,
+                              np.linalg.eigvalsh(result.information[:2, :2])))
+        info = np.diag([1 / cfg.loop_sigma_xy**2] * 2 + [1 / cfg.loop_sigma_yaw**2])
+        self.graph.add_factor(Factor(center, kf.index, z, info, "loop", "cauchy", cfg.loop_kernel_scale))
+        self.stats.loop_closures += 1
+        self._pending_loops += 1
+
+    def _loop_submap(self, cand: int) -> tuple[LikelihoodField, PointSubmap]:
+        cfg = self.config
+        key = cand
+        cached = self._loop_fields.get(key)
+        if cached is not None:
+            return cached
+        lo, hi = max(0, cand - cfg.loop_submap_half), min(len(self.keyframes), cand + cfg.loop_submap_half + 1)
+        pts = np.vstack([transform_points(self.graph.poses[k.index], k.points) for k in self.keyframes[lo:hi]])
+        submap = PointSubmap(pts, voxel=cfg.submap_voxel)
+        built = (LikelihoodField(submap.points, resolution=0.05, sigma=0.1), submap)
+        self._loop_fields[key] = built
+        return built
+
+    # ------------------------------------------------------------------ back end
+
+    def optimize(self, iterations: int = 15) -> None:
+        if len(self.graph) < 2:
+            return
+        last = self.keyframes[-1].index
+        before = self.graph.poses[last].copy()
+        report = self.graph.optimize(iterations=iterations, backend=self.config.backend)
+        self.stats.optimizations += 1
+        self.stats.loops_rejected_by_kernel = report.downweighted
+        self._pending_loops = 0
+        self._since_opt = 0
+        self._loop_fields.clear()
+        # carry the live pose with its keyframe
+        if self._last_pose is not None:
+            offset = between(before, self._last_pose)
+            self._last_pose = compose(self.graph.poses[last], offset)
+        self._rebuild_submap()
+
+    def finish(self) -> None:
+        """Final optimisation (call once after the last scan)."""
+        if self.config.loop_closure and self.stats.loop_closures:
+            self.optimize(iterations=30)
+
+    def trajectory(self) -> np.ndarray:
+        """(N, 3) optimised pose of every scan, in input order."""
+        out = np.zeros((len(self.scans), 3))
+        poses = self.graph.poses
+        for k, rec in enumerate(self.scans):
+            out[k] = compose(poses[rec.keyframe], rec.offset)
+        return out
+
+    def stamps(self) -> np.ndarray:
+        return np.array([rec.stamp for rec in self.scans])
+
+    def build_map(self) -> LogOddsGrid:
+        cfg = self.config
+        grid = LogOddsGrid(cfg.map_resolution, max_hit_range=cfg.map_max_range)
+        from trenchbot.core.messages import Pose2D
+
+        for kf in self.keyframes:
+            p = compose(self.graph.poses[kf.index], self.lidar_offset)
+            grid.insert_scan(Pose2D(float(p[0]), float(p[1]), float(p[2])), kf.scan)
+        return grid
+
+    def metrics(self) -> dict[str, Any]:
+        s = self.stats
+        times = np.array(s.scan_times_ms) if s.scan_times_ms else np.zeros(1)
+        return {
+            "scans": s.scans,
+            "keyframes": s.keyframes,
+            "registered": s.registered,
+            "failures": s.tilt_failures + s.registration_failures,
+            "tilt_failures": s.tilt_failures,
+            "registration_failures": s.registration_failures,
+            "degraded_spells": s.degraded_spells,
+            "degraded_scans": s.degraded_scans,
+            "degraded_now": self._degraded,
+            "recoveries": s.recoveries,
+            "loop_attempts": s.loop_attempts,
+            "loop_closures": s.loop_closures,
+            "loops_degenerate": s.loops_degenerate,
+            "loops_inconsistent": s.loops_inconsistent,
+            "loops_downweighted": s.loops_rejected_by_kernel,
+            "optimizations": s.optimizations,
+            "imu_factors": s.imu_factors,
+            "odometry_factors": s.odometry_factors,
+            "odometry_rejected": s.odometry_rejected,
+            "imu_used": self.imu_active,
+            "tilt_test": self.config.policy == "adaptive" and self.config.theta_deg is not None and self.imu_active,
+            "scan_time_ms": {
+                "median": float(np.median(times)),
+                "p90": float(np.percentile(times, 90)),
+                "p99": float(np.percentile(times, 99)),
+                "max": float(times.max()),
+            },
+            "notes": list(s.notes),
+        }
+
+
+__all__ = ["EngineConfig", "GraphSlamEngine", "wrap"]

@@ -31,14 +31,14 @@ Scene = Callable[[np.ndarray], np.ndarray]
 
 
 def corridor_scene(width_m: float = 1.0, offset_m: float = 0.0, range_max_m: float = 12.0) -> Scene:
-    """A straight corridor along the lidar's 0-degree axis, walls at y = offset +- width / 2."""
+    """A straight corridor along the lidar's 0-degree axis, walls at y = offset +- width / 2 (needs |offset| < width / 2)."""
 
     def scene(angles_deg: np.ndarray) -> np.ndarray:
         a = -np.radians(angles_deg)  # counter-clockwise in the lidar frame
         s = np.sin(a)
         with np.errstate(divide="ignore"):
-            left = np.where(s > 1e-9, (width_m / 2 - offset_m) / s, np.inf)
-            right = np.where(s < -1e-9, (-width_m / 2 - offset_m) / s, np.inf)
+            left = np.where(s > 1e-9, (offset_m + width_m / 2) / s, np.inf)
+            right = np.where(s < -1e-9, (offset_m - width_m / 2) / s, np.inf)
         r = np.minimum(left, right)
         mm = np.where(r <= range_max_m, r * 1000.0, 0.0)
         return np.asarray(mm)

@@ -125,7 +125,7 @@ class PseudoLaserBase(Perception):
         return {"frames": self.frames, "frames_with_attitude": self.frames_with_attitude}
 
 
-def valid_depth_mask(depth: np.ndarray, range_min: float, range_max: float) -> np.ndarray:
+def valid_depth_mask(depth: np.ndarray, range_min: float, range_max: float | np.ndarray) -> np.ndarray:
     """True where a depth pixel is a return inside the camera's range (0 and nan mean none)."""
     with np.errstate(invalid="ignore"):
         return np.isfinite(depth) & (depth >= range_min) & (depth <= range_max)

@@ -38,22 +38,26 @@ Two choices the paper leaves open:
   ``h1 / tan(theta_down + mount pitch)``, which makes eqs. 1-3 exact at ``D``; setting
   ``turning_radius`` uses ``D = d + r`` as printed.
 - Floor. A fixed row band below the horizon sees the floor beyond the distance where its lowest
-  row meets it; those returns would be phantom walls. ``max_depth: null`` cuts depths at that
-  distance (level robot) minus ``floor_margin``. A nose-down pitch brings the floor nearer; the
-  paper variant does not compensate that (the geometric variant does).
+  row meets it; those returns would be phantom walls across the trench. We cut each column's
+  depths short of that distance by ``floor_margin`` (not in the paper). ``floor_cut: live``
+  (default) computes the distance per column with the live roll and pitch, so a nose-down robot
+  loses range instead of seeing phantoms; ``floor_cut: level`` computes it once for a level robot
+  (on the simulated bench, under 1 deg of nose-down pitch then puts phantoms ~1 m ahead: the
+  paper's method as printed has no defence against it); ``max_depth`` replaces the cut by a fixed
+  depth limit. The geometric variant needs none of this.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 from trenchbot.core.errors import PerceptionError
-from trenchbot.core.messages import CameraIntrinsics, DepthImage
+from trenchbot.core.messages import Attitude, CameraIntrinsics, DepthImage
 from trenchbot.plugins.perception.pseudo_laser_common import (
     BODY_FROM_OPTICAL,
     PseudoLaserBase,
@@ -105,8 +109,13 @@ def band_rows_from_top(rows: int, band: tuple[int, int]) -> slice:
     return slice(rows - hi, rows - lo)
 
 
-def eq4_nearest_depth(depth: npt.ArrayLike, rows: slice, z_min: float, z_max: float) -> FloatArray:
-    """Eq. 4: per column, the nearest valid depth inside the band (nan where the column has none)."""
+def eq4_nearest_depth(
+    depth: npt.ArrayLike, rows: slice, z_min: float, z_max: float | npt.NDArray[np.float64]
+) -> FloatArray:
+    """Eq. 4: per column, the nearest valid depth inside the band (nan where the column has none).
+
+    ``z_max`` may be one limit or one per column.
+    """
     band = np.asarray(depth, dtype=np.float32)[rows]
     if band.shape[0] == 0:
         return np.full(np.asarray(depth).shape[1], np.nan)
@@ -179,9 +188,12 @@ class PseudoLaserPaper(PseudoLaserBase):
             None, ge=0, description="r of eqs. 1-3 (m); null = D where the view's lower edge meets the floor"
         )
         max_depth: float | None = Field(
-            None, gt=0, description="farthest depth used (m); null = where the band's lowest row meets the floor"
+            None, gt=0, description="fixed farthest depth (m); null = cut where the band's lowest row meets the floor"
         )
-        floor_margin: float = Field(0.05, ge=0, description="kept short of the floor distance when max_depth is null")
+        floor_cut: Literal["live", "level"] = Field(
+            "live", description="floor distance from the live roll/pitch, or once for a level robot"
+        )
+        floor_margin: float = Field(0.05, ge=0, description="kept short of the floor distance")
 
     config: Config
 
@@ -220,21 +232,31 @@ class PseudoLaserPaper(PseudoLaserBase):
         geo = BandGeometry(h1, front, radius, vfov, self.step_height, h_top, h4, math.inf)
         max_depth = self.config.max_depth
         if max_depth is None:
-            max_depth = self._floor_depth(k, geo.band(k.height, 0.0)) - self.config.floor_margin
+            max_depth = float(self.floor_depth(k, geo.band(k.height, 0.0), 0.0, 0.0).min()) - self.config.floor_margin
         geo = BandGeometry(h1, front, radius, vfov, self.step_height, h_top, h4, max_depth)
         self._geometry[k] = geo
         return geo
 
-    def _floor_depth(self, k: CameraIntrinsics, band: tuple[int, int]) -> float:
-        """Optical depth at which the band's lowest row meets the floor (inf if it never does)."""
-        lowest_row = k.height - band[0] - 1
+    def floor_depth(self, k: CameraIntrinsics, band: tuple[int, int], roll: float, pitch: float) -> np.ndarray:
+        """Per column, the optical depth at which the band's lowest row meets the floor (inf: never).
+
+        The robot is tilted by (roll, pitch) about its base_link origin on a level floor.
+        """
         if band[1] <= band[0]:
-            return math.inf
-        ray_optical = np.array([0.0, (lowest_row - k.cy) / k.fy, 1.0])
-        ray_base = self.mount.transform().attitude.as_matrix() @ BODY_FROM_OPTICAL @ ray_optical
-        if ray_base[2] >= -1e-9:
-            return math.inf
-        return float(self.mount.z / -ray_base[2])
+            return np.full(k.width, np.inf)
+        lowest_row = k.height - band[0] - 1
+        rays = np.stack(
+            [(np.arange(k.width) - k.cx) / k.fx, np.full(k.width, (lowest_row - k.cy) / k.fy), np.ones(k.width)]
+        )
+        level_from_optical, origin = self._level_from_optical(roll, pitch)
+        down = (level_from_optical @ rays)[2]
+        with np.errstate(divide="ignore"):
+            return np.where(down < -1e-9, origin[2] / -down, np.inf)
+
+    def _level_from_optical(self, roll: float, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+        tilt = Attitude(roll, pitch, 0.0).as_matrix()
+        m = self.mount.transform().as_matrix()
+        return tilt @ m[:3, :3] @ BODY_FROM_OPTICAL, tilt @ m[:3, 3]
 
     def ranges_from_depth(self, image: DepthImage, roll: float, pitch: float) -> np.ndarray:
         k = image.intrinsics
@@ -242,7 +264,11 @@ class PseudoLaserPaper(PseudoLaserBase):
         band = geo.band(k.height, pitch)
         self.last_band = band
         rows = band_rows_from_top(k.height, band)
-        z_max = min(image.range_max, geo.max_depth)
+        if self.config.max_depth is None and self.config.floor_cut == "live":
+            cut = self.floor_depth(k, band, roll, pitch) - self.config.floor_margin
+            z_max: float | np.ndarray = np.minimum(cut, image.range_max)
+        else:
+            z_max = min(image.range_max, geo.max_depth)
         nearest = eq4_nearest_depth(image.depth, rows, image.range_min, z_max)
         columns = np.nonzero(np.isfinite(nearest))[0]
         if columns.size == 0:

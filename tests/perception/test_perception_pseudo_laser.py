@@ -181,23 +181,35 @@ def test_variants_agree_on_flat_ground() -> None:
 
 def test_variants_differ_as_expected_on_a_pitched_robot() -> None:
     pitch = math.radians(5.0)  # nose down
-    paper_stage, geo_stage = make(PseudoLaserPaper), make(PseudoLaserGeometric)
-    # 1. Floor only: levelled back-projection sees nothing; the paper's band, whose lower edge is not
-    #    corrected for pitch, now reaches the floor short of its level cut-off -> phantom returns.
+    level_cut = make(PseudoLaserPaper, {"floor_cut": "level"})
+    live_cut, geo_stage = make(PseudoLaserPaper), make(PseudoLaserGeometric)
+    # 1. Floor only: levelled back-projection sees nothing. The paper's band, whose lower edge eq. 3
+    #    does not correct for pitch, now meets the floor short of the level-robot cut -> phantoms.
     floor = render_depth(Scene(), pitch=pitch)
     assert not geo_stage.convert(floor, roll=0.0, pitch=pitch).valid_mask.any()
-    phantom = paper_stage.convert(floor, roll=0.0, pitch=pitch)
+    phantom = level_cut.convert(floor, roll=0.0, pitch=pitch)
     assert phantom.valid_mask.sum() > 80
     # ...where the band's lowest row meets the pitched floor (predicted analytically): camera at
     # height -0.22 sin(p) + 0.25 cos(p); the row's ray descends at sin(p) + s cos(p) per unit of
     # optical depth (s = (row - cy) / fy); planar range = camera x (0.22) + optical depth.
     k = ASTRA_QVGA
-    lowest_row = 240 - paper_stage.geometry(k).band(240, pitch)[0] - 1
+    lowest_row = 240 - level_cut.geometry(k).band(240, pitch)[0] - 1
     s = (lowest_row - k.cy) / k.fy
     cam_height = -0.22 * math.sin(pitch) + 0.25 * math.cos(pitch)
     depth_ahead = cam_height / (math.sin(pitch) + s * math.cos(pitch))
-    assert depth_ahead < paper_stage.geometry(k).max_depth
+    assert depth_ahead < level_cut.geometry(k).max_depth
     assert phantom.ranges[360] == pytest.approx(0.22 + depth_ahead, abs=0.005)
+    # The live floor cut removes the phantoms, at the price of range: a wall 0.95 m ahead (0.73 m
+    # from the camera) is beyond the shortened cut, while the geometric variant still sees it.
+    assert live_cut.floor_depth(k, live_cut.geometry(k).band(240, pitch), 0.0, pitch)[160] == pytest.approx(
+        depth_ahead, abs=1e-3
+    )
+    assert not live_cut.convert(floor, roll=0.0, pitch=pitch).valid_mask.any()
+    wall = render_depth(wall_scene(0.95), pitch=pitch)
+    assert not live_cut.convert(wall, roll=0.0, pitch=pitch).valid_mask.any()
+    seen = geo_stage.convert(wall, roll=0.0, pitch=pitch)
+    assert seen.valid_mask.sum() > 80
+    assert np.abs(seen.ranges[seen.valid_mask] - 0.95 / np.cos(seen.angles[seen.valid_mask])).max() < 0.01
     # 2. Without the live pitch the geometric variant would also see that floor; with it, none.
     assert geo_stage.convert(floor, roll=0.0, pitch=0.0).valid_mask.any()
     # 3. A low obstacle (0.10-0.14 m, just above a step) stays at the same range under pitch for
@@ -297,3 +309,13 @@ def test_bad_depth_images_raise_typed_errors() -> None:
     image.depth = np.zeros(0, dtype=np.float32)
     with pytest.raises(PerceptionError, match="shape"):
         stage.convert(image)
+
+
+def test_paper_live_floor_cut_follows_roll() -> None:
+    roll = math.radians(4.0)
+    floor = render_depth(Scene(), roll=roll)
+    assert make(PseudoLaserPaper, {"floor_cut": "level"}).convert(floor, roll=roll, pitch=0.0).valid_mask.any()
+    assert not make(PseudoLaserPaper).convert(floor, roll=roll, pitch=0.0).valid_mask.any()
+    # A fixed max_depth replaces the floor cut altogether.
+    capped = make(PseudoLaserPaper, {"max_depth": 0.7}).convert(render_depth(wall_scene(0.95)))
+    assert not capped.valid_mask.any()  # the wall is 0.73 m from the camera

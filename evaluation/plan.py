@@ -154,6 +154,12 @@ class Planner:
         if axis.glob is not None:
             paths = expand_glob(axis.glob, self.base, key_path=f"{key}.glob", source=self.source)
             raw = [(None, str(p), f"{key}.glob") for p in paths]
+        elif axis.every:
+            assert axis.plugin is not None
+            names = [n for n in self.registry.names(axis.plugin) if n not in axis.exclude]
+            if not names:
+                raise ConfigError(f"no registered {axis.plugin} plugin left", source=self.source, key_path=key)
+            raw = [(None, n, f"{key}.every") for n in names]
         elif isinstance(axis.values, dict):
             raw = [(str(label), v, f"{key}.values.{label}") for label, v in axis.values.items()]
         else:
@@ -171,8 +177,16 @@ class Planner:
 
     def _axis_value(self, axis: Axis, label: str | None, value: Any, where: str) -> AxisValue:
         if axis.kind == "file":
+            if isinstance(value, dict) and value and all(isinstance(v, str) for v in value.values()):
+                # a file group: role -> file (a log and its ground truth, a scenario and its map)
+                paths = {role: resolve_file_ref(ref, self.base, key_path=f"{where}.{role}", source=self.source)
+                         for role, ref in value.items()}
+                first = next(iter(paths.values()))
+                return AxisValue(label or first.name.split(".")[0], {r: str(p) for r, p in paths.items()},
+                                 canonical_json({r: [p.name, file_sha256(p)] for r, p in paths.items()}))
             if not isinstance(value, str):
-                raise ConfigError(f"a file axis value must be a path, got {value!r}", source=self.source, key_path=where)
+                raise ConfigError(f"a file axis value must be a path or a mapping role -> path, got {value!r}",
+                                  source=self.source, key_path=where)
             path = resolve_file_ref(value, self.base, key_path=where, source=self.source)
             return AxisValue(label or path.name.split(".")[0], str(path), file_sha256(path))
         if axis.plugin is not None:
@@ -227,14 +241,18 @@ class Planner:
             point: dict[str, str] = {}
             for name, axis, value in combo:
                 point[name] = value.label
-                target = axis.target or f"params.{name}"
+                target = axis.target or self.spec.targets.get(name) or f"params.{name}"
                 where = f"axes.{name}.target"
                 if target.startswith("profile."):
                     profile_sets.append((target[len("profile."):], value.value))
                 else:
                     dotted = target[len("params."):]
                     _set_path(params, dotted, value.value, key_path=where)
-                    ident = {"file": Path(value.value).name, "sha256": value.file_hash} if value.file_hash else value.value
+                    ident: Any = value.value
+                    if value.file_hash and isinstance(value.value, dict):
+                        ident = {"files": json.loads(value.file_hash)}
+                    elif value.file_hash:
+                        ident = {"file": Path(value.value).name, "sha256": value.file_hash}
                     _set_path(identity_params, dotted, ident, key_path=where)
                 if axis.plugin is not None:
                     dist, version = self._plugin_entry(axis.plugin, value.value, f"axes.{name}")

@@ -14,7 +14,8 @@ A spec is a YAML file validated by :class:`SweepSpec`::
       channel_m: [10, 20, 30]              # shorthand for {values: [...]}
       world: {glob: "data:movingai/maps/*.map", kind: file}
     points:                                # optional explicit list, crossed with the grid axes
-      - {theta_deg: 15, tau_m: 0.5, K: 20}
+      - {theta_deg: 15, tau_m: 0.5, k_failures: 20}
+    targets: {theta_deg: profile.slam.params.theta_deg}   # where point keys (or axes) go
     seeds: {count: 5, start: 0}            # or an explicit list [0, 1, 2]
     metrics:
       - {name: time_s, label: Average time, unit: s, better: lower}
@@ -64,13 +65,17 @@ class Axis(_Strict):
     glob: str | None = Field(None, description="file axes: a glob pattern; values = the sorted matches")
     kind: Literal["value", "file"] = "value"
     plugin: PluginKind | None = Field(None, description="values are plugin names of this kind")
+    every: bool = Field(False, description="with 'plugin': every registered plugin of that kind")
+    exclude: list[str] = Field(default_factory=list, description="with 'every': names to leave out")
     target: str | None = Field(None, description="params.<path> or profile.<path>; default params.<axis name>")
     label: str | None = Field(None, description="column header in reports; default the axis name")
 
     @model_validator(mode="after")
     def _one_source(self) -> Axis:
-        if (self.values is None) == (self.glob is None):
-            raise ValueError("give exactly one of 'values' or 'glob'")
+        if self.every and self.plugin is None:
+            raise ValueError("'every' needs 'plugin: <kind>'")
+        if sum((self.values is not None, self.glob is not None, self.every)) != 1:
+            raise ValueError("give exactly one of 'values', 'glob' or 'every: true'")
         if self.glob is not None and self.kind != "file":
             raise ValueError("'glob' needs kind: file")
         if self.values is not None and len(self.values) == 0:
@@ -124,6 +129,7 @@ class SweepSpec(_Strict):
     params: dict[str, Any] = Field(default_factory=dict)
     axes: dict[str, Axis] = Field(default_factory=dict)
     points: list[dict[str, Any]] = Field(default_factory=list)
+    targets: dict[str, str] = Field(default_factory=dict, description="axis or point key -> params./profile. path")
     seeds: list[int] | SeedRange = Field(default_factory=lambda: [0])
     metrics: list[Metric] = Field(default_factory=list)
     report: ReportSpec = Field(default_factory=ReportSpec)
@@ -171,6 +177,13 @@ class SweepSpec(_Strict):
                 raise ValueError(f"points.{i}: {sorted(reserved)} is reserved")
             point_keys |= set(point)
         known = set(self.axes) | point_keys
+        for name, target in self.targets.items():
+            if name not in known:
+                raise ValueError(f"targets.{name}: not an axis (axes: {sorted(known) or 'none'})")
+            if not target.startswith(("params.", "profile.")):
+                raise ValueError(f"targets.{name}: must start with 'params.' or 'profile.', got {target!r}")
+            if name in self.axes and self.axes[name].target is not None:
+                raise ValueError(f"targets.{name}: the axis already has a target")
         for i, axis in enumerate(self.report.method_axes):
             if axis not in known:
                 raise ValueError(f"report.method.{i}: {axis!r} is not an axis (axes: {sorted(known) or 'none'})")

@@ -15,6 +15,8 @@ from pydantic import Field
 from trenchbot.core.kinds import Device
 from trenchbot.core.messages import (
     GAS_UNITS,
+    CameraIntrinsics,
+    DepthImage,
     GasReading,
     GasSpecies,
     Header,
@@ -45,6 +47,7 @@ class FieldEnv(Device):
         humidity: float = 70.0
         noise: float = Field(0.0, ge=0)
         gas_off_after_s: float | None = Field(None, description="the gas sources vanish at this time (ventilation)")
+        depth: bool = Field(False, description="also a small depth image with the IR frames")
 
     config: Config
 
@@ -89,6 +92,10 @@ class FieldEnv(Device):
             rgb = np.zeros((12, 16, 3), dtype=np.uint8)
             rgb[..., 1] = 120
             out.append(Image(Header(self._next_ir, "hd"), rgb, "rgb8"))
+            if self.config.depth:
+                k = CameraIntrinsics.from_fov(16, 12, 58.0, 45.0)
+                depth = np.full((12, 16), 2.0, dtype=np.float32)
+                out.append(DepthImage(Header(self._next_ir, "camera_depth"), depth, k))
             self._next_ir += 1.0 / self.config.ir_rate_hz
         out.sort(key=lambda m: m.header.stamp)
         return out

@@ -45,7 +45,7 @@ def test_the_run_writes_a_self_contained_report(finished_run) -> None:
 
 
 def test_the_report_tables_hold_the_alarms_and_grades(finished_run) -> None:
-    runtime, out = finished_run
+    _, out = finished_run
     summary = json.loads((out / "summary.json").read_text())
     html = (out / "report.html").read_text()
     anomalies = html.split("id='anomalies'")[1].split("</section>")[0]

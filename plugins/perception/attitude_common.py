@@ -112,7 +112,7 @@ class RestDetector:
         norms = np.linalg.norm(accel, axis=1)
         if np.any(np.abs(norms - GRAVITY) > self.accel_tol) or np.any(accel.std(axis=0) > self.accel_std):
             return None
-        return gyro.mean(axis=0)
+        return np.asarray(gyro.mean(axis=0), dtype=np.float64)
 
 
 class AttitudeConfig(PluginConfig):

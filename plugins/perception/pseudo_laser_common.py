@@ -128,4 +128,5 @@ class PseudoLaserBase(Perception):
 def valid_depth_mask(depth: np.ndarray, range_min: float, range_max: float | np.ndarray) -> np.ndarray:
     """True where a depth pixel is a return inside the camera's range (0 and nan mean none)."""
     with np.errstate(invalid="ignore"):
-        return np.isfinite(depth) & (depth >= range_min) & (depth <= range_max)
+        mask: np.ndarray = np.isfinite(depth) & (depth >= range_min) & (depth <= range_max)
+    return mask

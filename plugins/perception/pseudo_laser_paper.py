@@ -120,7 +120,7 @@ def eq4_nearest_depth(
     if band.shape[0] == 0:
         return np.full(np.asarray(depth).shape[1], np.nan)
     masked = np.where(valid_depth_mask(band, z_min, z_max), band, np.inf)
-    nearest = masked.min(axis=0).astype(np.float64)
+    nearest: FloatArray = masked.min(axis=0).astype(np.float64)
     nearest[~np.isfinite(nearest)] = np.nan
     return nearest
 

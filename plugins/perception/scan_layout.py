@@ -40,7 +40,7 @@ class SlotLayout:
         return abs(self.count * self.increment - 2.0 * math.pi) < 1e-6
 
     def angles(self) -> FloatArray:
-        return self.angle_min + np.arange(self.count) * self.increment
+        return np.asarray(self.angle_min + np.arange(self.count) * self.increment, dtype=np.float64)
 
     def index(self, bearing: npt.ArrayLike) -> npt.NDArray[np.int64]:
         """Slot of each bearing (rad): nearest slot centre; -1 outside a partial layout."""

@@ -73,7 +73,7 @@ def normalize(rotation: npt.ArrayLike) -> Mat3:
     if np.linalg.det(r) < 0:
         u[:, -1] = -u[:, -1]
         r = u @ vt
-    return r
+    return np.asarray(r, dtype=np.float64)
 
 
 def yaw_of(rotation: npt.ArrayLike) -> float:

@@ -27,3 +27,14 @@ def test_running_the_robot_without_devices_fails_in_seconds_naming_device_and_po
     assert time.monotonic() - t0 < 5.0
     assert summary.status == "error"
     assert summary.error is not None and "lidar" in summary.error and "/dev/ttyUSB0" in summary.error
+
+
+def test_the_robot_pipeline_runs_on_the_real_drivers_against_the_fakes(tmp_path) -> None:
+    """robot-fakes: the robot profile with every device replaced by its byte-exact fake (ptys, fake I2C)."""
+    profile = load_profile("robot-fakes", ["mission.duration_s=2.0"])
+    summary = Runtime(profile, output_dir=tmp_path).run()
+    assert summary.status == "completed", summary.error
+    counts = summary.messages
+    assert counts["imu"] > 250  # ~200 Hz for 2 s
+    assert counts["lidar"] >= 10  # ~10 revolutions per second
+    assert counts["chassis"] >= 50 and counts["depth"] >= 20 and counts["env"] >= 7

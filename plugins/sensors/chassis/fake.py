@@ -151,3 +151,37 @@ class FakeChassis(PtyFake):
     @property
     def moving(self) -> bool:
         return any(abs(v) > 1e-6 for v in self.speed)
+
+
+def _plugin() -> type:
+    from pydantic import Field
+    from trenchbot.plugins.sensors.chassis.driver import SerialChassis
+
+    class ChassisFakePty(SerialChassis):
+        """The chassis-serial driver against a fake controller board on its own pty (protocol v1, no hardware)."""
+
+        name = "chassis-fake-pty"
+
+        class Config(SerialChassis.Config):
+            port: str = Field("", description="ignored: set to the fake's pty at configure")
+            board_ticks_per_m: int = Field(4000, gt=0, description="the fake board's encoder resolution")
+
+        config: Config
+
+        def on_configure(self) -> None:
+            self.fake = FakeChassis(ticks_per_m=self.config.board_ticks_per_m,
+                                    track_width_m=self.context.robot.track_width).start()
+            self.config.port = self.fake.port
+            super().on_configure()
+
+        def on_close(self) -> None:
+            super().on_close()
+            fake = getattr(self, "fake", None)
+            if fake is not None:
+                fake.stop()
+
+    return ChassisFakePty
+
+
+ChassisFakePty = _plugin()
+PLUGINS = [ChassisFakePty]

@@ -124,3 +124,36 @@ class FakeEnvBoard(PtyFake):
     def _reply(self, frame: bytes) -> None:
         self.responses += 1
         self.emit_frame(frame, checksum_at=-1)
+
+
+def _plugin() -> type:
+    from pydantic import Field
+    from trenchbot.plugins.sensors.envboard.driver import EnvModbusDevice
+
+    class EnvFakePty(EnvModbusDevice):
+        """The env-modbus driver against a fake environmental board (Modbus RTU slave) on its own pty."""
+
+        name = "env-fake-pty"
+
+        class Config(EnvModbusDevice.Config):
+            port: str = Field("", description="ignored: set to the fake's pty at configure")
+
+        config: Config
+
+        def on_configure(self) -> None:
+            seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
+            self.fake = FakeEnvBoard(seed=seed, slave=self.config.slave).start()
+            self.config.port = self.fake.port
+            super().on_configure()
+
+        def on_close(self) -> None:
+            super().on_close()
+            fake = getattr(self, "fake", None)
+            if fake is not None:
+                fake.stop()
+
+    return EnvFakePty
+
+
+EnvFakePty = _plugin()
+PLUGINS = [EnvFakePty]

@@ -285,3 +285,41 @@ def ideal_points(rev: SentRevolution) -> tuple[np.ndarray, np.ndarray]:
 
 
 __all__ = ["BOOT_TEXT", "FakeRplidar", "SentRevolution", "corridor_scene", "ideal_points"]
+
+
+def _plugin() -> type:
+    from pydantic import Field
+    from trenchbot.plugins.sensors.rplidar.driver import RplidarDevice
+
+    class RplidarFakePty(RplidarDevice):
+        """The rplidar driver against a fake RPLIDAR A2 on its own pty: every byte of the real protocol, no hardware."""
+
+        name = "rplidar-fake-pty"
+
+        class Config(RplidarDevice.Config):
+            port: str = Field("", description="ignored: set to the fake's pty at configure")
+            motor_spinup_s: float = Field(0.0, ge=0)
+            reset_settle_s: float = Field(0.05, ge=0)
+            speedup: float = Field(1.0, gt=0, description="the fake streams this many times faster than 10 Hz")
+            corridor_width: float = Field(1.0, gt=0, description="the fake's straight corridor, m")
+
+        config: Config
+
+        def on_configure(self) -> None:
+            seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
+            self.fake = FakeRplidar(seed=seed, speedup=self.config.speedup,
+                                    scene=corridor_scene(self.config.corridor_width)).start()
+            self.config.port = self.fake.port
+            super().on_configure()
+
+        def on_close(self) -> None:
+            super().on_close()
+            fake = getattr(self, "fake", None)
+            if fake is not None:
+                fake.stop()
+
+    return RplidarFakePty
+
+
+RplidarFakePty = _plugin()
+PLUGINS = [RplidarFakePty]

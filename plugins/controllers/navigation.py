@@ -1,0 +1,506 @@
+"""What both fusion policies share: one mission from the SLAM pose to a goal.
+
+Each control cycle (:meth:`NavigationPolicy.step`):
+
+1. the SLAM pose is moved to the planning frame (``initial_pose`` composed with it: the pose of the
+   SLAM map's origin in the prior map), and the latest scan is fused into the
+   :class:`~trenchbot.plugins.controllers.obstacle_layer.ObstacleLayer`;
+2. on the first cycle the global planner (instance ``planner``) plans on the prior map (``map``, a
+   ROS map_server YAML such as ``trenchbot world map`` writes) or, without one, on the SLAM map;
+3. the goal check, then the policy's own :meth:`navigate` (``traditional`` or ``proposed``);
+4. the safety guard (imminent collision, pose lost) may replace the command by a stop;
+5. statistics: time, distance travelled, tracking error against the global path (outside obstacle
+   detours), local planner calls, replans, stops.
+
+*New* obstacles are the layer's cells that the static map (the prior map, or the SLAM map the
+global path was planned on) does not explain. One that lies on the global path ahead starts an
+*obstacle episode*: the path points within one robot length of it are the detour zone, the first
+path point beyond it the local goal.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import Field
+from scipy.spatial import cKDTree
+from trenchbot.core.errors import ConfigError, ControllerError, PlanningError
+from trenchbot.core.kinds import ControlInput, Controller, FusionPolicy, Planner, PlanResult, Slam
+from trenchbot.core.mapio import load_map
+from trenchbot.core.messages import FloatArray, Header, OccupancyGrid, Path, Pose2D, VelocityCommand
+from trenchbot.core.plugin import PluginConfig
+from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose
+from trenchbot.plugins.controllers.limits import MotionLimits
+from trenchbot.plugins.controllers.obstacle_layer import ObstacleLayer, StaticMask
+from trenchbot.plugins.controllers.safety import SafetyGuard
+
+PATH_SPACING = 0.05
+
+
+class NavigationConfig(PluginConfig):
+    goal: tuple[float, float] | None = Field(None, description="x, y in the planning (prior map) frame, m")
+    goal_tolerance: float = Field(0.15, gt=0, description="m")
+    map: str | None = Field(None, description="prior map (ROS map_server YAML); default: the SLAM map")
+    initial_pose: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="pose of the SLAM map origin in the planning frame: x, y (m), yaw (rad)"
+    )
+    planner: str = Field("planner", description="instance id of the global planner")
+    tracker: str = Field("tracker", description="instance id of the path tracker")
+    local_planner: str = Field("dwa", description="instance id of the local planner")
+    slam: str | None = Field("slam", description="instance id of the SLAM plugin (map, degraded state)")
+    obstacle_lookahead: float = Field(1.5, gt=0, description="watch the global path this far ahead, m")
+    path_clearance: float | None = Field(
+        None, gt=0, description="a new obstacle nearer the path than this blocks it, m; default width/2 + 0.1"
+    )
+    static_margin: float = Field(0.1, ge=0, description="points this near a static map obstacle are not new, m")
+    confirm_hits: float = Field(1.5, gt=0, description="log-odds a new obstacle cell needs before it counts")
+    cluster_link: float = Field(0.15, gt=0, description="new-obstacle points this close belong to one obstacle, m")
+    layer_resolution: float = Field(0.05, gt=0)
+    layer_size: float = Field(10.0, gt=1)
+    layer_persistence_s: float = Field(5.0, gt=0)
+    obstacle_range: float = Field(3.0, gt=0, description="obstacle points handed to DWA and the guard, m")
+    stop_margin: float = Field(0.05, ge=0, description="safety guard margin around the body, m")
+    degraded_timeout_s: float = Field(2.0, ge=0, description="stop when SLAM is degraded this long, s")
+    stuck_timeout_s: float = Field(15.0, gt=0, description="replan when no progress for this long, s")
+    max_replans: int = Field(5, ge=0)
+    plan_retry_s: float = Field(1.0, gt=0, description="retry a failed global plan after this, s")
+    max_plan_failures: int = Field(10, ge=1, description="give up the mission after this many failed plans")
+    guard_detour_s: float = Field(
+        1.0, ge=0, description="a safety stop this long while tracking makes any obstacle on the path a blockage, s"
+    )
+    publish: bool = Field(True, description="publish global/local paths and DWA candidates for recorders")
+    publish_candidates: int = Field(9, ge=0, description="DWA rollouts published per cycle (spread over the window)")
+    save_map: bool = Field(True, description="write the SLAM map to the run folder (map.yaml + map.pgm) at the end")
+
+
+@dataclass(slots=True)
+class Blockage:
+    """A new obstacle on the global path ahead."""
+
+    points: FloatArray  # the obstacle's points (planning frame)
+    s_from: float  # arc length of the first deleted path point
+    s_to: float  # arc length of the first path point kept after the deleted ones
+    local_goal: tuple[float, float]
+
+
+class NavigationPolicy(FusionPolicy, abc.ABC):
+    """Base of the fusion policies (see the module docstring)."""
+
+    Config: ClassVar[type[PluginConfig]] = NavigationConfig
+    config: NavigationConfig
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def on_configure(self) -> None:
+        c = self.config
+        robot = self.context.robot
+        self.robot = robot
+        self.limits = MotionLimits.from_robot(robot)
+        self.lidar = mount_pose(robot.mount("lidar"))
+        self.origin = Pose2D(*c.initial_pose)
+        self.goal = c.goal
+        self.prior: OccupancyGrid | None = None
+        if c.map is not None:
+            path = FilePath(c.map)
+            if not path.is_file():
+                raise ConfigError(f"prior map {c.map!r} does not exist", source=self.instance_id, key_path="map")
+            self.prior = load_map(path)
+        self.path_clearance = c.path_clearance if c.path_clearance is not None else robot.width / 2 + 0.1
+        self.layer = ObstacleLayer(
+            resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s
+        )
+        self.guard = SafetyGuard(
+            length=robot.length,
+            width=robot.width,
+            limits=self.limits,
+            margin=c.stop_margin,
+            degraded_timeout_s=c.degraded_timeout_s,
+        )
+        self._reset_mission()
+
+    def _reset_mission(self) -> None:
+        self.global_path: Path | None = None
+        self.global_cursor: PathCursor | None = None
+        self.plan_result: PlanResult | None = None
+        self.static: StaticMask | None = None
+        self._static_frame = Pose2D()  # pose of the static grid's frame in the planning frame
+        self.pose: Pose2D | None = None
+        self.start_stamp: float | None = None
+        self.finish_stamp: float | None = None
+        self.stamp = 0.0
+        self.finished = False
+        self.success = False
+        self.failure: str | None = None
+        self.mode = "idle"
+        self.travelled = 0.0
+        self.tracking_errors: list[float] = []
+        self.deviations: list[float] = []
+        self.local_planner_calls = 0
+        self.local_planner_cycles = 0
+        self.local_planner_failures = 0
+        self.replans = 0
+        self.plan_failures = 0
+        self._next_plan_at = -math.inf
+        self.episodes = 0
+        self.episode_until_s: float | None = None
+        self.blockage: Blockage | None = None
+        self.local_path: Path | None = None
+        self.last_stop_reason: str | None = None
+        self._progress_mark = (0.0, -math.inf)  # (arc length, stamp) of the last real progress
+        self.obstacles = np.zeros((0, 2))
+        self.tracking_now = False  # this cycle counts for the tracking error (not in a detour)
+        self._guard_since: float | None = None
+
+    def on_activate(self) -> None:
+        self._peers = False
+        if self.goal is not None:  # a mission: its peers must exist now, not at the first cycle
+            self._resolve_peers()
+
+    def _resolve_peers(self) -> None:
+        if self._peers:
+            return
+        self.tracker_ctl = self.context.instance(self.config.tracker, Controller)
+        self.local = self.context.instance(self.config.local_planner, Controller)
+        self.planner = self.context.instance(self.config.planner, Planner)
+        self.slam = self.context.instance(self.config.slam, Slam) if self.config.slam else None
+        if self.prior is None and self.slam is None:
+            raise ConfigError("needs a prior map (map) or a SLAM instance (slam)", source=self.instance_id)
+        self._peers = True
+
+    def sensor_mount(self, frame_id: str) -> Pose2D:
+        """Where a scan's frame sits on the robot: fused scans are in ``base_link``, raw ones in the LIDAR's."""
+        return Pose2D() if frame_id.startswith("base_link") else self.lidar
+
+    def set_goal(self, x: float, y: float) -> None:
+        """A new mission: forget the last one's path and statistics."""
+        self.goal = (float(x), float(y))
+        self._reset_mission()
+
+    # ------------------------------------------------------------------ the cycle
+
+    def step(self, inputs: ControlInput) -> VelocityCommand:
+        t = inputs.stamp
+        self.stamp = t
+        pose = self.origin.compose(inputs.pose)
+        if self.pose is not None:
+            self.travelled += pose.distance_to(self.pose)
+        self.pose = pose
+        if inputs.scan is not None:
+            self.layer.update(pose.compose(self.sensor_mount(inputs.scan.header.frame_id)), inputs.scan)
+        stop = VelocityCommand(t, 0.0, 0.0)
+        if self.finished or self.goal is None:
+            self.mode = "done" if self.finished else "idle"
+            return stop
+        self._resolve_peers()
+        if self.start_stamp is None:
+            self.start_stamp = t
+            self._progress_mark = (0.0, t)
+        if self.global_path is None and not self._plan(pose, t):
+            return stop
+        assert self.global_cursor is not None
+        if math.hypot(self.goal[0] - pose.x, self.goal[1] - pose.y) < self.config.goal_tolerance:
+            self._finish(t, success=True)
+            return stop
+        self.obstacles = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range)
+        proj = self.global_cursor.project(pose.x, pose.y)
+        self._watch_progress(proj.s, t, pose)
+        if self.finished or self.global_path is None:
+            return stop
+        peer_inputs = ControlInput(t, pose, inputs.velocity, self.global_path, inputs.scan, self.obstacles)
+        command = self.navigate(peer_inputs, proj.s)
+        command = self.limits.clamp(command)
+        degraded = bool(self.slam.degraded()) if self.slam is not None else False
+        command, reason = self.guard.filter(t, pose, command, self.obstacles, degraded=degraded)
+        self.last_stop_reason = reason
+        if reason == "imminent collision":
+            self._guard_since = t if self._guard_since is None else self._guard_since
+        else:
+            self._guard_since = None
+        deviation = abs(proj.cross_track)
+        self.deviations.append(deviation)
+        self.tracking_now = not self.in_episode(proj.s)
+        if self.tracking_now:
+            self.tracking_errors.append(deviation)
+        if self.config.publish:
+            self._publish_local()
+        return command
+
+    def guard_blocked(self, t: float) -> bool:
+        """True when the safety guard has held the robot for ``guard_detour_s``."""
+        return self._guard_since is not None and t - self._guard_since >= self.config.guard_detour_s
+
+    @abc.abstractmethod
+    def navigate(self, inputs: ControlInput, s: float) -> VelocityCommand:
+        """The policy's command for this cycle; ``inputs`` is in the planning frame with the global path,
+        ``s`` the robot's arc length along the global path."""
+
+    # ------------------------------------------------------------------ global planning
+
+    def static_grid(self) -> tuple[OccupancyGrid, Pose2D]:
+        """The map to plan on and the pose of its frame in the planning frame."""
+        if self.prior is not None:
+            return self.prior, Pose2D()
+        assert self.slam is not None
+        return self.slam.map(), self.origin
+
+    def _plan(self, pose: Pose2D, t: float, *, with_obstacles: bool = False) -> bool:
+        if t < self._next_plan_at:
+            return False
+        assert self.goal is not None
+        grid, frame = self.static_grid()
+        if with_obstacles:
+            grid = self._burn_obstacles(grid, frame)
+        start = frame.inverse().compose(pose)
+        goal = frame.inverse().compose(Pose2D(self.goal[0], self.goal[1], pose.yaw))
+        self.mode = "planning"
+        try:
+            result = self.planner.plan(grid, start, goal)
+        except PlanningError as exc:
+            result = PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
+        self.plan_result = result
+        if not result.found or result.path is None or len(result.path) == 0:
+            self.plan_failures += 1
+            self.failure = f"global planning failed: {result.reason or 'no path'}"
+            self._next_plan_at = t + self.config.plan_retry_s
+            if self.plan_failures >= self.config.max_plan_failures:
+                self._finish(t, success=False)
+            return False
+        pts = result.path.points
+        if frame != Pose2D():
+            c, s = math.cos(frame.yaw), math.sin(frame.yaw)
+            pts = np.column_stack((frame.x + c * pts[:, 0] - s * pts[:, 1], frame.y + s * pts[:, 0] + c * pts[:, 1]))
+        pts = np.vstack(([pose.x, pose.y], pts[1:])) if len(pts) > 1 else np.vstack(([pose.x, pose.y], pts))
+        self.global_path = Path(Header(t, "map"), pts)
+        self.global_cursor = PathCursor(densify(pts, PATH_SPACING), search_ahead_m=1.0)
+        self.global_cursor.project(pose.x, pose.y, global_search=True)
+        self.static = StaticMask(grid, margin=self.config.static_margin)
+        self._static_frame = frame
+        self.failure = None
+        self.blockage = None
+        self.episode_until_s = None
+        self._progress_mark = (self.global_cursor.progress, t)
+        self.on_new_path(self.global_path, t)
+        if self.config.publish:
+            self.context.publish(f"{self.instance_id}/global", self.global_path)
+        return True
+
+    def on_new_path(self, path: Path, t: float) -> None:
+        """Called when a global path is (re)planned."""
+
+    def _burn_obstacles(self, grid: OccupancyGrid, frame: Pose2D) -> OccupancyGrid:
+        """The grid with the layer's new obstacles marked occupied (for a replan around them)."""
+        new = self.new_obstacles(self.layer.occupied_points())
+        data = grid.data.copy()
+        if len(new):
+            local = np.column_stack(
+                (
+                    math.cos(-frame.yaw) * (new[:, 0] - frame.x) - math.sin(-frame.yaw) * (new[:, 1] - frame.y),
+                    math.sin(-frame.yaw) * (new[:, 0] - frame.x) + math.cos(-frame.yaw) * (new[:, 1] - frame.y),
+                )
+            )
+            cols = np.floor((local[:, 0] - grid.origin.x) / grid.resolution).astype(np.int64)
+            rows = np.floor((local[:, 1] - grid.origin.y) / grid.resolution).astype(np.int64)
+            ok = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
+            data[rows[ok], cols[ok]] = 100
+        return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+
+    def _watch_progress(self, s: float, t: float, pose: Pose2D) -> None:
+        """Replan (with the new obstacles in the map) when the robot made no progress for a while."""
+        mark_s, mark_t = self._progress_mark
+        if s > mark_s + 0.1:
+            self._progress_mark = (s, t)
+            return
+        if t - mark_t < self.config.stuck_timeout_s:
+            return
+        if self.replans >= self.config.max_replans:
+            self.failure = f"no progress for {t - mark_t:.1f} s after {self.replans} replans"
+            self._finish(t, success=False)
+            return
+        self.replans += 1
+        self.global_path = None
+        if not self._plan(pose, t, with_obstacles=True):
+            self._progress_mark = (mark_s, t)  # try again later
+
+    def _finish(self, t: float, *, success: bool) -> None:
+        self.finished = True
+        self.success = success
+        self.finish_stamp = t
+        self.mode = "done"
+
+    # ------------------------------------------------------------------ obstacles on the path
+
+    def new_obstacles(self, points: FloatArray) -> FloatArray:
+        """The points (planning frame) that the static map does not explain."""
+        if self.static is None or len(points) == 0:
+            return points
+        f = self._static_frame
+        if f != Pose2D():
+            c, s = math.cos(-f.yaw), math.sin(-f.yaw)
+            local = np.column_stack(
+                (c * (points[:, 0] - f.x) - s * (points[:, 1] - f.y), s * (points[:, 0] - f.x) + c * (points[:, 1] - f.y))
+            )
+        else:
+            local = points
+        return points[~self.static.is_static(local)]
+
+    def confirmed_new_obstacles(self, *, ignore_static: bool = False) -> FloatArray:
+        """New obstacle cells seen often enough (``confirm_hits``), within the watch range.
+
+        ``ignore_static``: every confirmed cell (for when the static map is known to be wrong)."""
+        assert self.pose is not None
+        mask = self.layer.occupied_mask() & (self.layer.logodds >= self.config.confirm_hits)
+        rows, cols = np.nonzero(mask)
+        res = self.layer.resolution
+        pts = np.column_stack(((cols + self.layer.origin[0] + 0.5) * res, (rows + self.layer.origin[1] + 0.5) * res))
+        reach = self.config.obstacle_lookahead + self.robot.length
+        near = (pts[:, 0] - self.pose.x) ** 2 + (pts[:, 1] - self.pose.y) ** 2 <= reach * reach
+        return pts[near] if ignore_static else self.new_obstacles(pts[near])
+
+    def find_blockage(self, s: float, *, ignore_static: bool = False) -> Blockage | None:
+        """A confirmed new obstacle within ``path_clearance`` of the global path in [s, s + lookahead]."""
+        cursor = self.global_cursor
+        assert cursor is not None
+        new = self.confirmed_new_obstacles(ignore_static=ignore_static)
+        if len(new) == 0:
+            return None
+        ahead = (cursor.s >= s) & (cursor.s <= s + self.config.obstacle_lookahead)
+        if not ahead.any():
+            return None
+        path_tree = cKDTree(cursor.points[ahead])
+        dist, _ = path_tree.query(new, distance_upper_bound=self.path_clearance)
+        touching = np.isfinite(dist)
+        if not touching.any():
+            return None
+        cluster = self._cluster(new, touching)
+        # the paper: delete the path points within one robot length of the obstacle
+        tree = cKDTree(cluster)
+        d_all, _ = tree.query(cursor.points, distance_upper_bound=self.robot.length)
+        deleted = np.isfinite(d_all) & (cursor.s >= s)
+        if not deleted.any():
+            return None
+        idx = np.nonzero(deleted)[0]
+        first = int(idx[0])
+        # the first point kept after the contiguous run of deleted points that starts at ``first``
+        after = first
+        while after < len(cursor.s) and deleted[after]:
+            after += 1
+        if after >= len(cursor.s):
+            after = len(cursor.s) - 1
+        goal = cursor.points[after]
+        return Blockage(cluster, float(cursor.s[first]), float(cursor.s[after]), (float(goal[0]), float(goal[1])))
+
+    def _cluster(self, points: FloatArray, seeds: np.ndarray) -> FloatArray:
+        """The points connected (links <= cluster_link) to the seed points."""
+        tree = cKDTree(points)
+        member = seeds.copy()
+        frontier = np.nonzero(seeds)[0]
+        while len(frontier):
+            nbrs = tree.query_ball_point(points[frontier], self.config.cluster_link)
+            found = np.unique(np.concatenate([np.asarray(n, dtype=np.int64) for n in nbrs]))
+            found = found[~member[found]]
+            member[found] = True
+            frontier = found
+        return points[member]
+
+    def begin_episode(self, blockage: Blockage) -> None:
+        self.episodes += 1
+        self.blockage = blockage
+        self.episode_until_s = blockage.s_to
+
+    def in_episode(self, s: float) -> bool:
+        if self.episode_until_s is None:
+            return False
+        if s >= self.episode_until_s:
+            self.episode_until_s = None
+            self.blockage = None
+            return False
+        return True
+
+    # ------------------------------------------------------------------ peers
+
+    def run_local_planner(self, inputs: ControlInput, path: Path) -> VelocityCommand:
+        """One DWA cycle towards ``path``'s last point; a stop when it finds no admissible trajectory."""
+        self.local_planner_cycles += 1
+        local_inputs = ControlInput(inputs.stamp, inputs.pose, inputs.velocity, path, inputs.scan, inputs.obstacles)
+        try:
+            return self.local.compute(local_inputs)
+        except ControllerError:
+            self.local_planner_failures += 1
+            return VelocityCommand(inputs.stamp, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ diagnostics
+
+    def _publish_local(self) -> None:
+        if self.local_path is not None and self.local_path is not getattr(self, "_published_local", None):
+            self.context.publish(f"{self.instance_id}/local", self.local_path)
+            self._published_local = self.local_path
+        result = getattr(self.local, "last_result", None)
+        if result is None or result is getattr(self, "_published_result", None):
+            return
+        self._published_result = result
+        header = Header(self.stamp, "map")
+        n = self.config.publish_candidates
+        if n > 0 and len(result.trajectories):
+            picks = np.unique(np.linspace(0, len(result.trajectories) - 1, n).round().astype(int))
+            for k, i in enumerate(picks):
+                self.context.publish(f"{self.local.instance_id}/candidate/{k}", Path(header, result.trajectories[i, :, :2]))
+        best = result.best_trajectory
+        if best is not None:
+            self.context.publish(f"{self.local.instance_id}/best", Path(header, best[:, :2]))
+
+    # ------------------------------------------------------------------ statistics
+
+    def elapsed(self) -> float:
+        if self.start_stamp is None:
+            return 0.0
+        end = self.finish_stamp if self.finish_stamp is not None else self.stamp
+        return end - self.start_stamp
+
+    def stats(self) -> dict[str, Any]:
+        errors = np.asarray(self.tracking_errors) if self.tracking_errors else np.zeros(0)
+        deviations = np.asarray(self.deviations) if self.deviations else np.zeros(0)
+        return {
+            "fusion": self.name,
+            "goal": list(self.goal) if self.goal is not None else None,
+            "finished": self.finished,
+            "success": self.success,
+            "failure": self.failure,
+            "time_s": round(self.elapsed(), 3),
+            "path_length_m": round(self.travelled, 4),
+            "global_path_length_m": round(self.global_path.length, 4) if self.global_path is not None else None,
+            "tracking_error_m": round(float(errors.mean()), 4) if errors.size else None,
+            "tracking_error_max_m": round(float(errors.max()), 4) if errors.size else None,
+            "path_deviation_max_m": round(float(deviations.max()), 4) if deviations.size else None,
+            "perceived_min_clearance_m": round(self.guard.min_clearance, 4)
+            if math.isfinite(self.guard.min_clearance)
+            else None,
+            "local_planner_calls": self.local_planner_calls,
+            "local_planner_cycles": self.local_planner_cycles,
+            "local_planner_failures": self.local_planner_failures,
+            "obstacle_episodes": self.episodes,
+            "replans": self.replans,
+            "plan_failures": self.plan_failures,
+            "collision_stops": self.guard.collision_stops,
+            "pose_lost_stops": self.guard.pose_lost_stops,
+        }
+
+    def report(self) -> dict[str, Any]:
+        """Top-level figures for ``summary.json`` (ground-truth figures come from the ``nav-monitor``)."""
+        st = self.stats()
+        if self.config.save_map and self.context.output_dir is not None and self.slam is not None:
+            from trenchbot.core.mapio import save_map
+
+            try:
+                save_map(self.slam.map(), FilePath(self.context.output_dir) / "map.yaml")
+            except (OSError, ValueError) as exc:
+                st["map_error"] = str(exc)
+        keys = (
+            "success", "time_s", "path_length_m", "tracking_error_m", "tracking_error_max_m",
+            "local_planner_calls", "replans", "fusion",
+        )
+        return {key: st[key] for key in keys}

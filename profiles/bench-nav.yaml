@@ -1,0 +1,24 @@
+extends: bench
+description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end.
+perception:
+  attitude: {type: attitude-complementary}
+  pseudo-laser: {type: pseudo-laser-geometric}
+  scan-fusion: {type: scan-fusion}
+planner:
+  type: forward-astar
+  params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.25}
+controllers:
+  tracker: {type: pid-tracker}
+  dwa: {type: dwa}
+fusion:
+  type: proposed
+  params:
+    goal: [28.5, 0.0]
+    initial_pose: [1.0, 0.0, 0.0]
+observers:
+  monitor: {type: nav-monitor}
+mission:
+  duration_s: 240
+shortcuts:
+  world: [devices.sim.params.world]
+  fusion: [fusion.type]

@@ -175,3 +175,14 @@ def test_scan_moves_into_base_link_with_the_mount_and_keeps_the_nearest_return()
     # two returns in one 0.5 deg slot: the nearest is kept
     scan = revolution_to_scan(_rev([10.0, 10.2], [2000, 1500]), stamp=0.0, scan_time=0.1)
     assert np.count_nonzero(scan.valid_mask) == 1 and float(np.nanmin(scan.ranges)) == pytest.approx(1.5)
+
+
+def test_nodes_cross_check_with_the_pypi_rplidar_decoder() -> None:
+    rplidar = pytest.importorskip("rplidar")
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        fields = (bool(rng.integers(0, 2)), int(rng.integers(0, 64)), int(rng.integers(0, 360 * 64)),
+                  int(rng.integers(0, 1 << 16)))
+        data = p.encode_node(*fields)
+        m = p.decode_node(data)
+        assert rplidar._process_scan(data) == (m.start, m.quality, m.angle_deg, m.distance_mm)

@@ -23,7 +23,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-
 from trenchbot.plugins.sensors.rplidar import protocol as p
 from trenchbot.plugins.sensors.rplidar.revolution import RevolutionAssembler, revolution_to_scan
 

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from perception_scenes import Cable, Scene, cable_range_at_bearing, render_depth
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import PerceptionError
@@ -135,3 +137,28 @@ def test_cable_from_depth_replaces_far_wall_in_fused_scan() -> None:
     for slot in depth_slots:
         bearing = fused.scan.angles[slot]
         assert fused.scan.ranges[slot] == pytest.approx(cable_range_at_bearing(cable, bearing), abs=0.03)
+
+
+slot_values = st.one_of(st.just(float("nan")), st.floats(0.0625, 15.0, allow_nan=False, width=32))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(slot_values, slot_values), min_size=1, max_size=64), st.floats(0.0, 0.5))
+def test_eq9_invariants(pairs, margin: float) -> None:
+    lidar = np.array([p[0] for p in pairs], dtype=np.float32)
+    depth = np.array([p[1] for p in pairs], dtype=np.float32)
+    ranges, source = fuse_slots(lidar, depth, margin=margin)
+    from_depth = source == ScanSource.DEPTH.value
+    from_lidar = source == ScanSource.LIDAR.value
+    none = source == ScanSource.NONE.value
+    assert np.array_equal(ranges[from_depth], depth[from_depth])
+    assert np.array_equal(ranges[from_lidar], lidar[from_lidar])
+    assert np.all(np.isnan(ranges[none])) and np.all(np.isnan(lidar[none]) & np.isnan(depth[none]))
+    # Fusion never makes a slot farther than the LIDAR had it, nor drops a valid LIDAR return.
+    lid_ok = np.isfinite(lidar)
+    assert np.all(ranges[lid_ok] <= lidar[lid_ok])
+    assert np.all(np.isfinite(ranges[lid_ok]))
+    # Depth wins exactly where it is nearer by more than the margin, or the LIDAR slot is empty.
+    with np.errstate(invalid="ignore"):
+        expected = np.isfinite(depth) & (~lid_ok | (lidar - depth > np.float32(margin)))
+    assert np.array_equal(from_depth, expected)

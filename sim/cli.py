@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-
 from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError
 

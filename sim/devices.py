@@ -37,7 +37,7 @@ from trenchbot.core.messages import (
     WheelOdometry,
 )
 from trenchbot.core.plugin import PluginConfig
-from trenchbot.sim.noise import depth_noise, lidar_noise
+from trenchbot.sim.noise import NoiseTable, depth_noise, lidar_noise
 from trenchbot.sim.sensors import (
     ASTRA_HFOV_DEG,
     ASTRA_VFOV_DEG,
@@ -198,6 +198,7 @@ class FakeDepth(_SimFake):
         super().on_configure()
         c = self.config
         self.intrinsics = CameraIntrinsics.from_fov(c.width, c.height, c.hfov_deg, c.vfov_deg)
+        self.noise = NoiseTable(self.rng, max(1 << 21, 4 * c.width * c.height))
 
     def read(self, until: float) -> Sequence[Message]:
         c = self.config
@@ -207,7 +208,7 @@ class FakeDepth(_SimFake):
             state = self.sim.state_at(stamp)
             depth, _, _, _ = depth_image(self.sim.scene, self.sim.body_pose(state), mount, self.intrinsics, stamp,
                                          far=c.range_max + 0.5)
-            depth = depth_noise(depth, self.rng, sigma_a=c.sigma_a, sigma_b=c.sigma_b, dropout=c.dropout)
+            depth = depth_noise(depth, self.rng, sigma_a=c.sigma_a, sigma_b=c.sigma_b, dropout=c.dropout, table=self.noise)
             out.append(make_depth(depth, self.intrinsics, stamp, range_min=c.range_min, range_max=c.range_max, frame_id=c.frame_id))
         return out
 
@@ -249,19 +250,20 @@ class FakeImu(_SimFake):
         a_noise = self.rng.standard_normal((n, 3)) * c.accel_noise
         g_walk = self.rng.standard_normal((n, 3)) * c.gyro_bias_walk * math.sqrt(dt)
         a_walk = self.rng.standard_normal((n, 3)) * c.accel_bias_walk * math.sqrt(dt)
-        out: list[Message] = []
-        for i, stamp in enumerate(stamps):
-            s = self.sim.state_at(stamp)
-            self.bg = self.bg + g_walk[i]
-            self.ba = self.ba + a_walk[i]
-            g = rot @ np.array(s.gyro) + self.bg + g_noise[i]
-            a = rot @ np.array(s.accel) + self.ba + a_noise[i]
-            out.append(ImuSample(
-                Header(stamp, c.frame_id),
-                angular_velocity=(float(g[0]), float(g[1]), float(g[2])),
-                linear_acceleration=(float(a[0]), float(a[1]), float(a[2])),
-                temperature_c=c.temperature_c,
-            ))
+        states = [self.sim.state_at(stamp) for stamp in stamps]
+        gyro = np.array([s.gyro for s in states]) @ rot.T
+        accel = np.array([s.accel for s in states]) @ rot.T
+        bg = self.bg + np.cumsum(g_walk, axis=0)
+        ba = self.ba + np.cumsum(a_walk, axis=0)
+        self.bg, self.ba = bg[-1].copy(), ba[-1].copy()
+        g = (gyro + bg + g_noise).tolist()
+        a = (accel + ba + a_noise).tolist()
+        frame = c.frame_id
+        temp = c.temperature_c
+        out: list[Message] = [
+            ImuSample(Header(stamp, frame), angular_velocity=tuple(gi), linear_acceleration=tuple(ai), temperature_c=temp)
+            for stamp, gi, ai in zip(stamps, g, a, strict=True)
+        ]
         return out
 
 
@@ -378,6 +380,7 @@ class FakeIr(_SimFake):
         super().on_configure()
         c = self.config
         self.intrinsics = CameraIntrinsics.from_fov(c.width, c.height, c.hfov_deg, c.vfov_deg)
+        self.noise = NoiseTable(self.rng, max(1 << 18, 4 * c.width * c.height))
 
     def read(self, until: float) -> Sequence[Message]:
         c = self.config
@@ -390,7 +393,7 @@ class FakeIr(_SimFake):
             pts = backproject(depth, self.intrinsics, pos, rot)
             temp = temperature_at(self.sim.scene, np.nan_to_num(pts, nan=0.0))
             temp = np.where(np.isfinite(depth), temp, self.sim.world.temperature.ambient_c)
-            temp = temp + c.noise_c * self.rng.standard_normal(temp.shape)
+            temp = temp + c.noise_c * self.noise.normal(temp.size).reshape(temp.shape)
             out.append(Image(Header(stamp, c.frame_id), temp.astype(np.float32), "32FC1"))
         return out
 

@@ -250,6 +250,7 @@ class TerrainRaster:
             idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
             filled = filled[tuple(idx)]
         self._filled = np.ascontiguousarray(np.nan_to_num(filled, nan=0.0))
+        self.along_filled = np.ascontiguousarray(np.nan_to_num(self.along, nan=0.0))
 
 
 def build_raster(world: World, channels: list[Channel], resolution: float = 0.05) -> TerrainRaster:
@@ -314,6 +315,8 @@ def build_raster(world: World, channels: list[Channel], resolution: float = 0.05
         chan[r_t, c_t] = np.where(clear[take] >= 0, c.index, -1)
     clearance[~np.isfinite(clearance)] = -margin
     outside = chan < 0
+    slip[outside] = 0.0
+    water[outside] = 0.0
     height[outside] = np.nan
     along[outside] = np.nan
     return TerrainRaster(

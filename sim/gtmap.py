@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
 from trenchbot.core.messages import OccupancyGrid, Pose2D
 from trenchbot.core.profile import RobotSpec
 from trenchbot.sim.scene import Scene, points_in_rects

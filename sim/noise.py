@@ -13,6 +13,31 @@ import numpy as np
 from trenchbot.core.messages import FloatArray
 
 
+class NoiseTable:
+    """Pre-drawn standard normal and uniform samples, served as contiguous slices from random
+    offsets: drawing 76,800 normals per depth frame costs ~1.5 ms, a slice costs nothing.
+    Within a frame the samples are independent; across frames they are shifted copies of one
+    long seeded sequence (2^21 samples), which no consumer of a depth image can notice."""
+
+    def __init__(self, rng: np.random.Generator, size: int = 1 << 21) -> None:
+        self.rng = rng
+        self.size = size
+        self._normal = rng.standard_normal(size, dtype=np.float32)
+        self._uniform = rng.random(size, dtype=np.float32)
+
+    def _slice(self, table: np.ndarray, n: int) -> np.ndarray:
+        if n > self.size:
+            raise ValueError(f"noise table of {self.size} samples cannot serve {n}")
+        start = int(self.rng.integers(0, self.size - n + 1))
+        return table[start : start + n]
+
+    def normal(self, n: int) -> np.ndarray:
+        return self._slice(self._normal, n)
+
+    def uniform(self, n: int) -> np.ndarray:
+        return self._slice(self._uniform, n)
+
+
 def lidar_noise(
     ranges: FloatArray,
     rng: np.random.Generator,
@@ -37,14 +62,18 @@ def depth_noise(
     sigma_b: float = 0.0019,
     dropout: float = 0.005,
     quantum: float = 0.001,
+    table: NoiseTable | None = None,
 ) -> FloatArray:
-    z = np.asarray(depth, dtype=np.float64)
+    z = np.asarray(depth, dtype=np.float32)
     finite = np.isfinite(z)
-    zf = np.where(finite, z, 0.0)
-    noisy = zf + rng.standard_normal(z.shape) * (sigma_a + sigma_b * (zf - 0.4) ** 2)
+    zf = z[finite]
+    noise = table.normal(zf.size) if table is not None else rng.standard_normal(zf.size, dtype=np.float32)
+    noisy_f = zf + noise * (np.float32(sigma_a) + np.float32(sigma_b) * (zf - np.float32(0.4)) ** 2)
     if quantum > 0:
-        noisy = np.round(noisy / quantum) * quantum
-    noisy[~finite] = np.inf
+        noisy_f = np.round(noisy_f * np.float32(1.0 / quantum)) * np.float32(quantum)
+    noisy = np.full(z.shape, np.inf, dtype=np.float32)
+    noisy[finite] = noisy_f
     if dropout > 0:
-        noisy[rng.random(z.shape) < dropout] = np.nan
+        u = table.uniform(z.size).reshape(z.shape) if table is not None else rng.random(z.shape, dtype=np.float32)
+        noisy[u < dropout] = np.nan
     return noisy

@@ -48,33 +48,46 @@ def evaluate_pose(
     """
     c = math.cos(yaw)
     s = math.sin(yaw)
-    n = 7
+    n = 11
     hl = length / 2
     zsum = 0.0
     pitch_sum = 0.0
     track_z = np.empty(2)
+    xs = np.empty(n)
+    hs = np.empty(n)
+    hull = np.empty(n, dtype=np.int64)
     for side in range(2):
         ty = track_width / 2 if side == 0 else -track_width / 2
-        best_f = -1e9
-        xf = 0.0
-        best_r = -1e9
-        xr = 0.0
         for k in range(n):
             lx = -hl + length * k / (n - 1)
-            wx = x + c * lx - s * ty
-            wy = y + s * lx + c * ty
-            h = raster_bilinear(height, ox, oy, res, wx, wy)
-            if lx >= 0.0 and h > best_f:
-                best_f = h
-                xf = lx
-            if lx <= 0.0 and h > best_r:
-                best_r = h
-                xr = lx
-        if xf - xr < 1e-6:
-            xf = hl
-            xr = -hl
-        slope = (best_f - best_r) / (xf - xr)
-        zc = best_r - slope * xr
+            xs[k] = lx
+            hs[k] = raster_bilinear(height, ox, oy, res, x + c * lx - s * ty, y + s * lx + c * ty)
+        # the track rests on the upper convex hull of the floor under it, on the hull edge below
+        # its centre of gravity (x = 0): a rigid track bridging the profile
+        m = 0
+        for k in range(n):
+            while m >= 2:
+                i0 = hull[m - 2]
+                i1 = hull[m - 1]
+                cross = (xs[i1] - xs[i0]) * (hs[k] - hs[i0]) - (hs[i1] - hs[i0]) * (xs[k] - xs[i0])
+                if cross >= 0.0:
+                    m -= 1
+                else:
+                    break
+            hull[m] = k
+            m += 1
+        slope = 0.0
+        zc = hs[n // 2]
+        for e in range(m - 1):
+            a = hull[e]
+            b = hull[e + 1]
+            if xs[a] <= 0.0 <= xs[b]:
+                slope = (hs[b] - hs[a]) / (xs[b] - xs[a])
+                zc = hs[a] + slope * (0.0 - xs[a])
+                if xs[b] == 0.0 and e + 2 < m:  # balanced on a hull vertex: average the two edges
+                    b2 = hull[e + 2]
+                    slope = 0.5 * (slope + (hs[b2] - hs[b]) / (xs[b2] - xs[b]))
+                break
         track_z[side] = zc
         zsum += zc
         pitch_sum += -math.atan(slope)
@@ -193,3 +206,53 @@ def attitude_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
             [-sp, cp * sr, cp * cr],
         ]
     )
+
+
+@numba.njit(cache=True, fastmath=True)
+def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    r = np.empty((3, 3))
+    r[0, 0] = cy * cp
+    r[0, 1] = cy * sp * sr - sy * cr
+    r[0, 2] = cy * sp * cr + sy * sr
+    r[1, 0] = sy * cp
+    r[1, 1] = sy * sp * sr + cy * cr
+    r[1, 2] = sy * sp * cr - cy * sr
+    r[2, 0] = -sp
+    r[2, 1] = cp * sr
+    r[2, 2] = cp * cr
+    return r
+
+
+@numba.njit(cache=True, fastmath=True)
+def imu_kinematics(
+    prev_pos: np.ndarray, x: float, y: float, z: float, prev_rot: np.ndarray,
+    roll: float, pitch: float, yaw: float, dt: float, gravity: float, have_history: bool,
+) -> tuple[float, float, float, float, float, float]:
+    """Specific force and body rates from the last three positions and two attitudes.
+
+    Updates ``prev_pos`` (2 x 3: the two previous positions) and ``prev_rot`` in place.
+    """
+    r = _rotation(roll, pitch, yaw)
+    if have_history:
+        ax = (x - 2 * prev_pos[1, 0] + prev_pos[0, 0]) / (dt * dt)
+        ay = (y - 2 * prev_pos[1, 1] + prev_pos[0, 1]) / (dt * dt)
+        az = (z - 2 * prev_pos[1, 2] + prev_pos[0, 2]) / (dt * dt)
+    else:
+        ax = ay = az = 0.0
+    az += gravity
+    fx = r[0, 0] * ax + r[1, 0] * ay + r[2, 0] * az
+    fy = r[0, 1] * ax + r[1, 1] * ay + r[2, 1] * az
+    fz = r[0, 2] * ax + r[1, 2] * ay + r[2, 2] * az
+    d = prev_rot.T @ r
+    gx = (d[2, 1] - d[1, 2]) / (2 * dt)
+    gy = (d[0, 2] - d[2, 0]) / (2 * dt)
+    gz = (d[1, 0] - d[0, 1]) / (2 * dt)
+    prev_pos[0, :] = prev_pos[1, :]
+    prev_pos[1, 0] = x
+    prev_pos[1, 1] = y
+    prev_pos[1, 2] = z
+    prev_rot[:, :] = r
+    return fx, fy, fz, gx, gy, gz

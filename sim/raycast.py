@@ -29,9 +29,11 @@ def _raster_triangle(
     bx: float, by: float, bz: float,
     cx_: float, cy_: float, cz: float,
     fx: float, fy: float, cx: float, cy: float,
-    depth: np.ndarray, ids: np.ndarray, tri_id: int,
+    inv_depth: np.ndarray, ids: np.ndarray, tri_id: int,
 ) -> None:
-    h, w = depth.shape
+    """Scan-convert one camera-frame triangle (all z >= near): per row, the exact pixel span
+    where the three barycentric weights are >= 0, then 1/z stepped linearly along the span."""
+    h, w = inv_depth.shape
     ua = fx * ax / az + cx
     va = fy * ay / az + cy
     ub = fx * bx / bz + cx
@@ -47,8 +49,8 @@ def _raster_triangle(
     vmax = max(va, vb, vc)
     if umax < 0 or vmax < 0 or umin > w - 1 or vmin > h - 1:
         return
-    i0 = max(0, int(math.ceil(umin)))  # noqa: RUF046 - numba
-    i1 = min(w - 1, int(math.floor(umax)))  # noqa: RUF046 - numba
+    i_lo = max(0, int(math.ceil(umin)))  # noqa: RUF046 - numba
+    i_hi = min(w - 1, int(math.floor(umax)))  # noqa: RUF046 - numba
     j0 = max(0, int(math.ceil(vmin)))  # noqa: RUF046 - numba
     j1 = min(h - 1, int(math.floor(vmax)))  # noqa: RUF046 - numba
     inv_area = 1.0 / area
@@ -56,22 +58,48 @@ def _raster_triangle(
     izb = 1.0 / bz
     izc = 1.0 / cz
     eps = -1e-7
+    a0 = (vb - vc) * inv_area
+    a1 = (vc - va) * inv_area
+    a2 = -a0 - a1
+    cz_step = a0 * iza + a1 * izb + a2 * izc
     for j in range(j0, j1 + 1):
         py = float(j)
+        b0 = (ub * (vc - py) - uc * (vb - py)) * inv_area
+        b1 = (uc * (va - py) - ua * (vc - py)) * inv_area
+        b2 = 1.0 - b0 - b1
+        lo = float(i_lo)
+        hi = float(i_hi)
+        if a0 > 1e-15:
+            lo = max(lo, (eps - b0) / a0)
+        elif a0 < -1e-15:
+            hi = min(hi, (eps - b0) / a0)
+        elif b0 < eps:
+            continue
+        if a1 > 1e-15:
+            lo = max(lo, (eps - b1) / a1)
+        elif a1 < -1e-15:
+            hi = min(hi, (eps - b1) / a1)
+        elif b1 < eps:
+            continue
+        if a2 > 1e-15:
+            lo = max(lo, (eps - b2) / a2)
+        elif a2 < -1e-15:
+            hi = min(hi, (eps - b2) / a2)
+        elif b2 < eps:
+            continue
+        if hi < lo:
+            continue
+        i0 = int(math.ceil(lo))  # noqa: RUF046 - numba
+        i1 = int(math.floor(hi))  # noqa: RUF046 - numba
+        if i0 > i1:
+            continue
+        px = float(i0)
+        iz = (a0 * px + b0) * iza + (a1 * px + b1) * izb + (a2 * px + b2) * izc
         for i in range(i0, i1 + 1):
-            px = float(i)
-            w0 = ((ub - px) * (vc - py) - (vb - py) * (uc - px)) * inv_area
-            w1 = ((uc - px) * (va - py) - (vc - py) * (ua - px)) * inv_area
-            w2 = 1.0 - w0 - w1
-            if w0 < eps or w1 < eps or w2 < eps:
-                continue
-            iz = w0 * iza + w1 * izb + w2 * izc
-            if iz <= 0:
-                continue
-            z = 1.0 / iz
-            if z < depth[j, i]:
-                depth[j, i] = z
+            if iz > inv_depth[j, i]:
+                inv_depth[j, i] = iz
                 ids[j, i] = tri_id
+            iz += cz_step
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -86,11 +114,11 @@ def render_depth(
     cy: float,
     near: float,
     far: float,
-    depth: np.ndarray,
+    inv_depth: np.ndarray,
     ids: np.ndarray,
     id_offset: int,
 ) -> None:
-    """Rasterise ``tris[ranges]`` into ``depth`` (z in the optical frame, inf = nothing).
+    """Rasterise ``tris[ranges]`` into ``inv_depth`` (1 / z in the optical frame, 0 = nothing).
 
     ``rot`` maps world vectors into the optical frame (z forward, x right, y down) and ``pos`` is
     the optical centre in the world. ``ids`` receives ``id_offset + triangle index`` per pixel.
@@ -98,10 +126,18 @@ def render_depth(
     vx = np.empty(4)
     vy = np.empty(4)
     vz = np.empty(4)
+    cam = np.empty((3, 3))
+    h, w = inv_depth.shape
+    # frustum side planes: |x| <= kx z, |y| <= ky z (with a one-pixel margin)
+    kx = (max(cx, w - 1 - cx) + 1.0) / fx
+    ky = (max(cy, h - 1 - cy) + 1.0) / fy
     for r in range(ranges.shape[0]):
         for t in range(ranges[r, 0], ranges[r, 1]):
-            cam = np.empty((3, 3))
             nin = 0
+            left = 0
+            right = 0
+            up = 0
+            down = 0
             zmin = 1e300
             zmax = -1e300
             for k in range(3):
@@ -118,12 +154,20 @@ def render_depth(
                     nin += 1
                 zmin = min(zmin, z)
                 zmax = max(zmax, z)
-            if nin == 0 or zmin > far:
+                if x < -kx * z:
+                    left += 1
+                elif x > kx * z:
+                    right += 1
+                if y < -ky * z:
+                    up += 1
+                elif y > ky * z:
+                    down += 1
+            if nin == 0 or zmin > far or left == 3 or right == 3 or up == 3 or down == 3:
                 continue
             if nin == 3:
                 _raster_triangle(
                     cam[0, 0], cam[0, 1], cam[0, 2], cam[1, 0], cam[1, 1], cam[1, 2],
-                    cam[2, 0], cam[2, 1], cam[2, 2], fx, fy, cx, cy, depth, ids, id_offset + t,
+                    cam[2, 0], cam[2, 1], cam[2, 2], fx, fy, cx, cy, inv_depth, ids, id_offset + t,
                 )
                 continue
             # clip against z = near (Sutherland-Hodgman, one plane): up to 4 vertices
@@ -146,7 +190,7 @@ def render_depth(
             for k in range(1, n - 1):
                 _raster_triangle(
                     vx[0], vy[0], vz[0], vx[k], vy[k], vz[k], vx[k + 1], vy[k + 1], vz[k + 1],
-                    fx, fy, cx, cy, depth, ids, id_offset + t,
+                    fx, fy, cx, cy, inv_depth, ids, id_offset + t,
                 )
 
 
@@ -248,4 +292,10 @@ def cast_plane(
 
 
 def empty_depth(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.full((height, width), np.inf), np.full((height, width), -1, dtype=np.int64)
+    """An inverse-depth buffer (0 = nothing) and a triangle-id buffer (-1) for :func:`render_depth`."""
+    return np.zeros((height, width)), np.full((height, width), -1, dtype=np.int64)
+
+
+def to_depth(inv_depth: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.where(inv_depth > 0, 1.0 / inv_depth, np.inf)

@@ -136,6 +136,7 @@ def record(
     if depth_rate <= 0:
         raise ConfigError(f"depth rate must be positive, got {depth_rate}", key_path="depth_rate")
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
     _, sim_dev, chassis, devices = build_devices(world, seed=seed, robot=robot, depth_rate=depth_rate,
                                                  with_ir=with_ir, with_env=with_env)
     robot = sim_dev.context.robot
@@ -159,4 +160,6 @@ def record(
                 device.close()
         counts = dict(bag.counts)
     wall = time.perf_counter() - wall0
-    return RecordResult(Path(out), duration, wall, counts, sim_dev.sim.stats.as_dict(), sim_dev.sim.stats.distance_m)
+    cpu = time.process_time() - cpu0
+    return RecordResult(Path(out), duration, wall, counts, sim_dev.sim.stats.as_dict(), sim_dev.sim.stats.distance_m,
+                        extra={"cpu_time_s": round(cpu, 3)})

@@ -25,6 +25,7 @@ ROS has no standard gas message, so the gas readings and the water depth go out 
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +92,30 @@ def _image(stamp: float, frame_id: str, data: np.ndarray, encoding: str) -> Any:
     )
 
 
+def _cdr_prefix(stamp: float, frame_id: str) -> bytes:
+    """CDR (little endian) of the encapsulation header and a std_msgs/Header, padded to 8 bytes."""
+    ns = round(stamp * 1e9)
+    name = frame_id.encode() + b"\x00"
+    body = struct.pack("<iII", ns // 1_000_000_000, ns % 1_000_000_000, len(name)) + name
+    body += b"\x00" * (-len(body) % 8)
+    return b"\x00\x01\x00\x00" + body
+
+
+_IMU_TAIL = struct.Struct("<37d")
+_UNKNOWN_ORIENTATION = (0.0, 0.0, 0.0, 1.0, -1.0) + (0.0,) * 8
+_ZERO9 = (0.0,) * 9
+
+
+def imu_cdr(sample: ImuSample) -> bytes:
+    """sensor_msgs/msg/Imu in CDR without building a rosbags message (12,000 per minute at 200 Hz).
+
+    Byte-identical to ``TYPESTORE.serialize_cdr`` (tested); only for samples without orientation.
+    """
+    return _cdr_prefix(sample.header.stamp, sample.header.frame_id) + _IMU_TAIL.pack(
+        *_UNKNOWN_ORIENTATION, *sample.angular_velocity, *_ZERO9, *sample.linear_acceleration, *_ZERO9
+    )
+
+
 class BagRecorder:
     """Collects core messages and writes them to a ROS 2 bag folder (``Writer`` semantics: the
     folder must not exist). Use as a context manager or call :meth:`close`."""
@@ -108,11 +133,14 @@ class BagRecorder:
         self.counts: dict[str, int] = {}
 
     def _write(self, topic: str, msgtype: str, stamp: float, msg: Any) -> None:
+        self._write_raw(topic, msgtype, stamp, TYPESTORE.serialize_cdr(msg, msgtype))
+
+    def _write_raw(self, topic: str, msgtype: str, stamp: float, cdr: bytes | memoryview) -> None:
         conn = self.connections.get(topic)
         if conn is None:
             conn = self.writer.add_connection(topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=[_qos()])
             self.connections[topic] = conn
-        self.writer.write(conn, round(stamp * 1e9), TYPESTORE.serialize_cdr(msg, msgtype))
+        self.writer.write(conn, round(stamp * 1e9), cdr)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def write(self, message: Message, source: str = "") -> None:
@@ -128,8 +156,10 @@ class BagRecorder:
             self._write("/scan", "sensor_msgs/msg/LaserScan", m.header.stamp, msg)
         elif isinstance(message, DepthImage):
             m = message
-            mm = np.nan_to_num(m.depth * 1000.0, nan=0.0, posinf=0.0, neginf=0.0)
-            mm = np.clip(np.round(mm), 0, 65535).astype("<u2")
+            d = m.depth
+            ok = np.isfinite(d)
+            mm = np.zeros(d.shape, dtype="<u2")
+            mm[ok] = np.clip(np.rint(d[ok] * 1000.0), 0, 65535).astype("<u2")
             stamp = m.header.stamp
             self._write("/depth/image_raw", "sensor_msgs/msg/Image", stamp, _image(stamp, m.header.frame_id, mm, "16UC1"))
             k = m.intrinsics
@@ -141,6 +171,8 @@ class BagRecorder:
                 roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
             )
             self._write("/depth/camera_info", "sensor_msgs/msg/CameraInfo", stamp, info)
+        elif isinstance(message, ImuSample) and message.orientation is None:
+            self._write_raw("/imu", "sensor_msgs/msg/Imu", message.header.stamp, imu_cdr(message))
         elif isinstance(message, ImuSample):
             m = message
             cov_unknown = np.zeros(9)

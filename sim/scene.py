@@ -25,6 +25,8 @@ from trenchbot.sim.world import (
 )
 
 CHUNK = 2.0  # m
+CLIMBABLE = 0.09  # obstacles up to this height also raise the floor, so that the robot tilts over them
+FLOOR_STRIDE = 2  # floor mesh every 2 height-field samples (0.10 m)
 
 
 # --------------------------------------------------------------------------- mesh primitives
@@ -283,10 +285,12 @@ def build_scene(world: World, raster_resolution: float = 0.05) -> Scene:
     blockers = Blockers()
     depth = world.trench.depth
     for c in channels:
-        # floor
-        verts = np.zeros((c.s.size, c.d.size, 3))
-        verts[..., :2] = c.points[:, None, :] + c.d[None, :, None] * c.normals[:, None, :]
-        verts[..., 2] = c.heights
+        # floor: every FLOOR_STRIDE-th sample of the height field (the physics uses all of them)
+        si = np.unique(np.r_[np.arange(0, c.s.size, FLOOR_STRIDE), c.s.size - 1])
+        di = np.unique(np.r_[np.arange(0, c.d.size, FLOOR_STRIDE), c.d.size - 1])
+        verts = np.zeros((si.size, di.size, 3))
+        verts[..., :2] = c.points[si, None, :] + c.d[None, di, None] * c.normals[si, None, :]
+        verts[..., 2] = c.heights[np.ix_(si, di)]
         parts.append(grid_triangles(verts))
         # walls and cover, in segments of up to 5 samples, split at openings
         openings = _openings(world, c)
@@ -384,7 +388,9 @@ def build_scene(world: World, raster_resolution: float = 0.05) -> Scene:
                     for q in range(b.cables_per_arm):
                         off = c.half_width - (q + 0.5) * b.depth / b.cables_per_arm
                         for r0, r1 in runs:
-                            ss = np.linspace(r0, r1, max(2, int((r1 - r0) / 0.5) + 1))
+                            seg = 0.5 if c.index == 0 and world.trench.sections and any(
+                                sec.type == "bend" for sec in world.trench.sections) else 1.0
+                            ss = np.linspace(r0, r1, max(2, int((r1 - r0) / seg) + 1))
                             path = np.array([
                                 [*c.to_world(si, sign * off), c.base_at(si) + h + b.thickness / 2 + r] for si in ss
                             ])
@@ -422,11 +428,13 @@ def build_scene(world: World, raster_resolution: float = 0.05) -> Scene:
             length, width, height = ob.size
             parts.append(box_triangles(np.array([x, y, floor + height / 2 - 0.01]), np.array([length / 2, width / 2, height / 2]), rot))
             blockers.add(x, y, length / 2, width / 2, yaw, 0.0, height, label)
-            low.append((x, y, length / 2, width / 2, yaw, height))
+            if height <= CLIMBABLE:
+                low.append((x, y, length / 2, width / 2, yaw, height))
         elif isinstance(ob, CylinderObstacle):
             parts.append(prism_triangles(np.array([x, y]), ob.radius, floor - 0.01, floor + ob.height))
             blockers.add(x, y, ob.radius, ob.radius, 0.0, 0.0, ob.height, label)
-            low.append((x, y, ob.radius * 0.9, ob.radius * 0.9, 0.0, ob.height))
+            if ob.height <= CLIMBABLE:
+                low.append((x, y, ob.radius * 0.9, ob.radius * 0.9, 0.0, ob.height))
         elif isinstance(ob, PipeObstacle):
             r = ob.diameter / 2
             axis = np.array([cy_, sy_, 0.0])
@@ -434,7 +442,7 @@ def build_scene(world: World, raster_resolution: float = 0.05) -> Scene:
             path = np.array([[x, y, zc] - axis * ob.length / 2, [x, y, zc] + axis * ob.length / 2])
             parts.append(tube_triangles(path, r, sides=10))
             blockers.add(x, y, ob.length / 2, r, yaw, ob.elevation, ob.elevation + 2 * r, label)
-            if ob.elevation == 0:
+            if ob.elevation == 0 and 2 * r <= CLIMBABLE:
                 low.append((x, y, ob.length / 2, r * 0.7, yaw, 2 * r))
         elif isinstance(ob, DebrisObstacle):
             for k in range(ob.count):
@@ -448,7 +456,8 @@ def build_scene(world: World, raster_resolution: float = 0.05) -> Scene:
                 srot = np.array([[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]])
                 parts.append(box_triangles(np.array([sx, sy, floor + dims[2] / 2 - 0.01]), dims / 2, srot))
                 blockers.add(sx, sy, dims[0] / 2, dims[1] / 2, syaw, 0.0, dims[2], f"{label} stone {k}")
-                low.append((sx, sy, dims[0] / 2, dims[1] / 2, syaw, dims[2]))
+                if dims[2] <= CLIMBABLE:
+                    low.append((sx, sy, dims[0] / 2, dims[1] / 2, syaw, dims[2]))
 
     # climbable obstacles raise the floor under them, so that the robot tilts over them
     if low:

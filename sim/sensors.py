@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from trenchbot.core.messages import Attitude, CameraIntrinsics, FloatArray, Transform3D
-from trenchbot.sim.raycast import cast_plane, empty_depth, render_depth
+from trenchbot.sim.raycast import cast_plane, empty_depth, render_depth, to_depth
 from trenchbot.sim.scene import Scene
 
 #: optical frame axes (z forward, x right, y down) expressed in a camera body frame (x forward, y left, z up)
@@ -89,15 +89,16 @@ def depth_image(
     pos, rot_body = pose.sensor(mount)
     rot_optical = rot_body @ OPTICAL_IN_BODY  # columns: optical axes in the world
     world_to_optical = np.ascontiguousarray(rot_optical.T)
-    depth, ids = empty_depth(intrinsics.height, intrinsics.width)
+    inv, ids = empty_depth(intrinsics.height, intrinsics.width)
     forward = rot_optical[:, 2]
     ranges = scene.chunks_near(pos, far + 0.5, forward)
     k = intrinsics
-    render_depth(scene.triangles, ranges, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, depth, ids, 0)
+    render_depth(scene.triangles, ranges, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, 0)
     dyn = scene.moving_triangles(t)
     if dyn.shape[0]:
         full = np.array([[0, dyn.shape[0]]], dtype=np.int64)
-        render_depth(dyn, full, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, depth, ids, -10**9)
+        render_depth(dyn, full, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, -10**9)
+    depth = to_depth(inv)
     depth[depth > far] = np.inf
     return depth, (ids if with_ids else None), pos, rot_optical
 
@@ -121,7 +122,7 @@ def temperature_at(scene: Scene, points: FloatArray) -> FloatArray:
     """Air/surface temperature (deg C) at world points (..., 3)."""
     w = scene.world.temperature
     pts = np.asarray(points, dtype=float)
-    along = scene.raster.sample(np.nan_to_num(scene.raster.along), pts[..., 0], pts[..., 1])
+    along = scene.raster.sample(scene.raster.along_filled, pts[..., 0], pts[..., 1])
     temp = w.ambient_c + w.gradient_c_per_m * along
     for x, y, z, peak, radius in scene.hot_spots:
         d2 = (pts[..., 0] - x) ** 2 + (pts[..., 1] - y) ** 2 + (pts[..., 2] - z) ** 2
@@ -133,7 +134,7 @@ def gas_at(scene: Scene, x: float, y: float) -> dict[str, float]:
     """Concentration of each species at a world position: CH4 %LEL, CO/H2S ppm, O2 %vol."""
     g = scene.world.gas
     out = {sp: float(g.background.get(sp, 20.9 if sp == "O2" else 0.0)) for sp in ("CH4", "CO", "H2S", "O2")}
-    along = float(scene.raster.sample(np.nan_to_num(scene.raster.along), x, y))
+    along = float(scene.raster.sample(scene.raster.along_filled, x, y))
     for src in g.sources:
         c = scene.channels[src.channel]
         src_along = c.s_offset + src.at if src.channel > 0 else src.at
@@ -147,7 +148,7 @@ def gas_at(scene: Scene, x: float, y: float) -> dict[str, float]:
 
 def humidity_at(scene: Scene, x: float, y: float) -> float:
     h = scene.world.humidity
-    along = float(scene.raster.sample(np.nan_to_num(scene.raster.along), x, y))
+    along = float(scene.raster.sample(scene.raster.along_filled, x, y))
     value = h.ambient_percent
     for pool in scene.world.water:
         c = scene.channels[pool.channel]

@@ -51,7 +51,7 @@ from trenchbot.core.messages import (
 )
 from trenchbot.core.profile import RobotSpec
 from trenchbot.sim.geometry import raster_bilinear
-from trenchbot.sim.physics import MotionParams, RobotState, attitude_matrix, evaluate_pose
+from trenchbot.sim.physics import MotionParams, RobotState, attitude_matrix, evaluate_pose, imu_kinematics
 from trenchbot.sim.scene import Scene, build_scene
 from trenchbot.sim.sensors import (
     ASTRA_HFOV_DEG,
@@ -143,6 +143,8 @@ class Simulation:
         self.step_index = 0
         self._cmd = (0.0, 0.0)
         self._slip_ou = 0.0
+        self._armed = True  # the next contact is a new collision / refusal
+        self._contact_pose = (0.0, 0.0, 0.0)
         self._rects = np.ascontiguousarray(
             self.scene.blockers.blocking(self.motion.max_step, self.motion.top_height)
         )
@@ -156,7 +158,7 @@ class Simulation:
         self.state.accel = self._specific_force_static(roll, pitch)
         self.history: deque[RobotState] = deque(maxlen=max(4, int(history_s * self.rate) + 1))
         self.history.append(self.state.copy())
-        self._prev_pos = [np.array([x, y, z])] * 2
+        self._prev_pos = np.array([[x, y, z], [x, y, z]], dtype=np.float64)
         self._prev_rot = attitude_matrix(roll, pitch, yaw)
 
     def _start_from(self, start: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -241,8 +243,9 @@ class Simulation:
         w = w_kin * (1 - min(0.9, m.turn_slip + slip))
         # 3. propose, then check
         yaw_mid = s.yaw + w * dt / 2
-        nx = s.x + v * dt * math.cos(yaw_mid)
-        ny = s.y + v * dt * math.sin(yaw_mid)
+        horizontal = v * dt * math.cos(s.pitch)  # the tracks move the robot along the ground
+        nx = s.x + horizontal * math.cos(yaw_mid)
+        ny = s.y + horizontal * math.sin(yaw_mid)
         nyaw = s.yaw + w * dt
         direction = 1.0 if v > 1e-6 else (-1.0 if v < -1e-6 else 0.0)
         moved = abs(v) > 1e-9 or abs(w) > 1e-9
@@ -253,7 +256,9 @@ class Simulation:
             limit = math.radians(m.max_slope_deg)
             if wall or hit >= 0:
                 contact = True
-                if not s.contact:
+                if self._armed:
+                    self._armed = False
+                    self._contact_pose = (s.x, s.y, s.yaw)
                     self.stats.collisions += 1
                     kind = "wall" if wall else "obstacle"
                     if wall:
@@ -266,11 +271,13 @@ class Simulation:
                 nx, ny, nyaw, v, w = s.x, s.y, s.yaw, 0.0, 0.0
                 z, roll, pitch = s.z, s.roll, s.pitch
             elif rise > m.max_step or abs(pitch) > limit or abs(roll) > limit:
-                if rise > m.max_step:
-                    if not s.contact:
+                if self._armed:
+                    self._armed = False
+                    self._contact_pose = (s.x, s.y, s.yaw)
+                    if rise > m.max_step:
                         self.stats.refused_steps += 1
-                elif not s.contact:
-                    self.stats.refused_slopes += 1
+                    else:
+                        self.stats.refused_slopes += 1
                 contact = True
                 left = right = 0.0
                 enc_l, enc_r = s.enc_left, s.enc_right
@@ -280,29 +287,25 @@ class Simulation:
             z, roll, pitch = s.z, s.roll, s.pitch
         if contact:
             self.stats.blocked_s += dt
+        elif not self._armed:
+            # a new contact counts once the robot has moved clear of the last one (2 cm or 3 deg)
+            cx, cy, cyaw = self._contact_pose
+            if math.hypot(nx - cx, ny - cy) > 0.02 or abs(math.remainder(nyaw - cyaw, math.tau)) > math.radians(3):
+                self._armed = True
         # 4. suspension filter, IMU quantities from the 3D trajectory
         a = dt / (m.suspension_tau + dt) if m.suspension_tau > 0 else 1.0
         fz = s.z + a * (z - s.z)
         froll = s.roll + a * (roll - s.roll)
         fpitch = s.pitch + a * (pitch - s.pitch)
-        pos = np.array([nx, ny, fz])
-        acc_world = (pos - 2 * self._prev_pos[1] + self._prev_pos[0]) / (dt * dt) if self.step_index >= 1 else np.zeros(3)
-        rot = attitude_matrix(froll, fpitch, nyaw)
-        f_body = rot.T @ (acc_world + np.array([0.0, 0.0, GRAVITY]))
-        d_rot = self._prev_rot.T @ rot
-        gyro = (
-            (d_rot[2, 1] - d_rot[1, 2]) / (2 * dt),
-            (d_rot[0, 2] - d_rot[2, 0]) / (2 * dt),
-            (d_rot[1, 0] - d_rot[0, 1]) / (2 * dt),
+        fbx, fby, fbz, gx, gy, gz = imu_kinematics(
+            self._prev_pos, nx, ny, fz, self._prev_rot, froll, fpitch, nyaw, dt, GRAVITY, self.step_index >= 1
         )
-        self._prev_pos = [self._prev_pos[1], pos]
-        self._prev_rot = rot
         self.stats.distance_m += math.hypot(nx - s.x, ny - s.y)
         self.state = RobotState(
             t=t_new, x=nx, y=ny, z=fz, roll=froll, pitch=fpitch, yaw=math.atan2(math.sin(nyaw), math.cos(nyaw)),
             v=v, w=w, track_left=left, track_right=right, enc_left=enc_l, enc_right=enc_r,
-            accel=(float(f_body[0]), float(f_body[1]), float(f_body[2])),
-            gyro=(float(gyro[0]), float(gyro[1]), float(gyro[2])),
+            accel=(fbx, fby, fbz),
+            gyro=(gx, gy, gz),
             contact=contact, water=raster_bilinear(r.water, r.origin[0], r.origin[1], r.resolution, nx, ny),
         )
         self.step_index += 1

@@ -33,7 +33,9 @@ Conventions and choices:
 - Each sample is held constant from its stamp until the next sample (zero-order hold); the first
   sample after :meth:`reset` also covers the gap back to the reset time. :meth:`integrate_to`
   extends the last held sample to an arbitrary time, so that intervals end exactly on keyframes.
-- Biases are fixed during one interval; :meth:`corrected` gives the first-order update of the
+- Biases are given in the IMU's own axes, as the sensor has them and as
+  ``AttitudeEstimate.gyro_bias`` reports them; they are rotated with ``base_from_imu`` before
+  being subtracted. Biases are fixed during one interval; :meth:`corrected` gives the first-order update of the
   deltas for a bias change (Forster eqs. 44), so an optimiser need not re-integrate.
 - Noise densities default to an MPU6050 at 200 Hz (datasheet: 0.005 deg/s/sqrt(Hz) gyro,
   400 ug/sqrt(Hz) accel), doubled for vibration on a crawler.
@@ -220,10 +222,11 @@ class ImuPreintegrator:
     def integrate_measurement(self, omega: npt.ArrayLike, accel: npt.ArrayLike, dt: float) -> None:
         """One step with a body-frame rate (rad/s) and specific force (m/s^2) held for ``dt`` s.
 
-        Low-level: does not move :attr:`time`. Biases are subtracted here.
+        Low-level: does not move :attr:`time`. The (IMU-frame) biases, rotated to the body, are
+        subtracted here.
         """
-        w = np.asarray(omega, dtype=np.float64) - self.gyro_bias
-        a = np.asarray(accel, dtype=np.float64) - self.accel_bias
+        w = np.asarray(omega, dtype=np.float64) - self.base_from_imu @ self.gyro_bias
+        a = np.asarray(accel, dtype=np.float64) - self.base_from_imu @ self.accel_bias
         r = self.delta_rotation
         step = so3.exp(w * dt)
         jr = so3.right_jacobian(w * dt)
@@ -291,10 +294,10 @@ class ImuPreintegrator:
     def corrected(
         self, gyro_bias: npt.ArrayLike, accel_bias: npt.ArrayLike | None = None
     ) -> tuple[Mat3, Vec3, Vec3]:
-        """(Delta R, Delta v, Delta p) for new bias estimates, to first order, without re-integrating."""
-        dbg = np.asarray(gyro_bias, dtype=np.float64).reshape(3) - self.gyro_bias
+        """(Delta R, Delta v, Delta p) for new bias estimates (IMU axes), to first order, without re-integrating."""
+        dbg = self.base_from_imu @ (np.asarray(gyro_bias, dtype=np.float64).reshape(3) - self.gyro_bias)
         new_accel = self.accel_bias if accel_bias is None else np.asarray(accel_bias, dtype=np.float64).reshape(3)
-        dba = new_accel - self.accel_bias
+        dba = self.base_from_imu @ (new_accel - self.accel_bias)
         j = self.jacobians
         rotation = self.delta_rotation @ so3.exp(j.rotation_gyro @ dbg)
         velocity = self.delta_velocity + j.velocity_gyro @ dbg + j.velocity_accel @ dba

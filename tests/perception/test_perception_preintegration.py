@@ -121,6 +121,13 @@ def test_mount_rotation_is_applied() -> None:
     samples = stream(200, 1.0, gyro=(0, 0, 0.5), accel=(0, 0, -GRAVITY))
     pre = ImuPreintegrator.between(samples, 0.0, 1.0, base_from_imu=flip)
     assert pre.delta_yaw() == pytest.approx(-0.5, abs=1e-9)
+    # Biases are in the IMU's axes (as AttitudeEstimate reports them): the IMU reads 0.5 + 0.1.
+    biased = stream(200, 1.0, gyro=(0, 0, 0.6), accel=(0, 0, -GRAVITY))
+    pre = ImuPreintegrator.between(biased, 0.0, 1.0, base_from_imu=flip, gyro_bias=(0, 0, 0.1))
+    assert pre.delta_yaw() == pytest.approx(-0.5, abs=1e-9)
+    raw = ImuPreintegrator.between(biased, 0.0, 1.0, base_from_imu=flip)
+    rot, _, _ = raw.corrected((0, 0, 0.1))
+    assert so3.yaw_of(rot) == pytest.approx(-0.5, abs=1e-9)
 
 
 def test_bad_input_raises_typed_errors() -> None:

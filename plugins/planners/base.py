@@ -70,6 +70,22 @@ class GridPlanner(Planner, abc.ABC):
         self._costmap_key: tuple[Any, ...] | None = None
         self._costmap: Any = None
 
+    def on_activate(self) -> None:
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Load the compiled kernels (numba) now, so that the first plan's time is the plan's."""
+        from trenchbot.plugins.planners.geometry import path_stats
+        from trenchbot.plugins.planners.postprocess import smooth_path
+        from trenchbot.plugins.planners.search import grid_search
+
+        tiny = np.zeros((3, 3), dtype=bool)
+        for weighted in (False, True):
+            grid_search(tiny, (0, 0), (2, 2), weighted=weighted, forward=weighted)
+        waypoints = np.array([[0, 0], [1, 1], [2, 2]], dtype=np.int64)
+        smooth_path(waypoints, tiny)
+        path_stats(waypoints, tiny, np.zeros((3, 3)))
+
     # ------------------------------------------------------------------ to implement
 
     @abc.abstractmethod

@@ -212,11 +212,18 @@ def register_commands(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option("--seed", help="scene seed")] = 0,
         out: Annotated[Path | None, typer.Option("--out", "-o", help="write the table as JSON")] = None,
         png: Annotated[Path | None, typer.Option("--png", help="draw the scenes and paths")] = None,
+        scenes: Annotated[str, typer.Option("--scenes", help="sim (simulated trench worlds) | grid (drawn grids)")] = "sim",
     ) -> None:
-        """The paper's Table 1 on three trench-like grid scenes: time, inflection points, collision risk."""
+        """The paper's Table 1 on three trench scenes: time, inflection points, collision risk.
+
+        Scenes: ground-truth grids of three simulated trench worlds (same layout, size, start and
+        goal; different seeded obstacles), or with --scenes grid three drawn trench grids.
+        """
         from trenchbot.plugins.planners.table1 import format_table, run_table1
 
-        table = run_table1(rrt_seeds=seeds, repeats=repeats, scene_seed=seed, png=png)
+        if scenes not in ("sim", "grid"):
+            raise ConfigError(f"--scenes must be sim or grid, got {scenes!r}")
+        table = run_table1(rrt_seeds=seeds, repeats=repeats, scene_seed=seed, png=png, source=scenes)
         typer.echo(format_table(table))
         if out is not None:
             out.write_text(json.dumps(table, indent=2, default=float))

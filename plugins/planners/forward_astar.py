@@ -9,9 +9,10 @@ II.  Collision risk: no diagonal passes an occupied cell's corner (no corner cut
 III. Smoothing: the paper's smoothing with strict (corner-free) line-of-sight checks against the
      grid the search used (so the risk margin survives smoothing).
 
-A forward-only search can fail where a U-turn is needed. Then the planner falls back, in order,
-to the 8-neighbour search with the risk margin and to the 8-neighbour search without it, and says
-so (``fallback_used``, ``stats['stage']``).
+A forward-only search can fail where a U-turn is needed, and the margin can close a narrow gap.
+Then the planner falls back, in order, to the forward search without the margin, the 8-neighbour
+search with it and the 8-neighbour search without it, and says so (``fallback_used``,
+``stats['stage']``, ``reason``).
 """
 
 from __future__ import annotations
@@ -55,15 +56,19 @@ class ForwardAStarPlanner(GridPlanner):
         return self._risk
 
     def stages(self) -> list[tuple[str, bool, bool]]:
-        """(name, forward, with risk margin) in the order tried."""
+        """(name, forward, with risk margin) in the order tried: the margin is dropped before the
+        forward restriction, so a narrow gap does not cost the forward search."""
         cfg = self.config
         margin = cfg.risk_margin_cells > 0
-        order = [("forward" if cfg.forward else "8-neighbour", cfg.forward, margin)]
+        first = "forward" if cfg.forward else "8-neighbour"
+        order = [(first, cfg.forward, margin)]
         if cfg.fallback:
+            if margin:
+                order.append((f"{first}, no risk margin", cfg.forward, False))
             if cfg.forward:
                 order.append(("8-neighbour", False, margin))
-            if margin:
-                order.append(("8-neighbour, no risk margin", False, False))
+                if margin:
+                    order.append(("8-neighbour, no risk margin", False, False))
         return order
 
     def solve(self, blocked: np.ndarray, start: tuple[int, int], goal: tuple[int, int],

@@ -94,6 +94,12 @@ class RRTPlanner(GridPlanner):
         super().__init__(*args, **kwargs)
         self._rng: np.random.Generator | None = None
 
+    def warm_up(self) -> None:
+        super().warm_up()
+        tiny = np.zeros((3, 3), dtype=bool)
+        cells = np.arange(3, dtype=np.int64)
+        _rrt(tiny, 0, 0, 2, 2, cells, cells, np.zeros(2), np.zeros(2), 2.0, 1.0, False)
+
     @property
     def rng(self) -> np.random.Generator:
         if self._rng is None:

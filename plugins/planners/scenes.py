@@ -1,6 +1,13 @@
-"""Trench-like grid scenes for the paper's Table 1 (three scenes, same size, same start and goal).
+"""Trench scenes for the paper's Table 1 (three scenes, same size, same start and goal).
 
-The paper does not give its maps (paper-notes.md). These are built here, seeded: an 8 m x 8 m
+The paper does not give its maps (paper-notes.md). Two sources:
+
+- :func:`sim_scenes` (the default): three simulated trench worlds (``trenchbot.sim``) with the same
+  layout, a 1.2 m channel of 5.5 m, a 90 degree bend and 5.5 m more, cable brackets on both walls
+  (the lowest arms, 0.3 m up, block the robot), and a seeded set of boxes, posts and debris heaps
+  against alternating walls; their ground-truth occupancy grids (``sim.gtmap``, 5 cm) are the
+  scenes. Start 1 m from the trench's start on the centre line, goal 1 m before its end.
+- :func:`grid_scenes`: trench-like grids drawn here without the simulator: an 8 m x 8 m
 map at 0.05 m, solid ground everywhere except the trench channels (1.2 m wide, the paper's
 trench), with cable-bracket feet along both walls every metre and debris boxes on the floor. The
 three layouts join the same start and goal by an L bend, an S bend and a small network of
@@ -117,6 +124,78 @@ def build_scene(name: str, seed: int = 0, *, debris: int = 6, passage: float = 0
     return Scene(name, grid, Pose2D(*START), Pose2D(*GOAL), placed)
 
 
-def table1_scenes(seed: int = 0) -> list[Scene]:
-    """The three scenes, in the order of Table 1."""
+def grid_scenes(seed: int = 0) -> list[Scene]:
+    """The three drawn grid scenes (L bend, S bend, junctions)."""
     return [build_scene(name, seed) for name in LAYOUTS]
+
+
+SIM_KINDS = ("boxes", "posts", "debris")
+
+
+def _sim_world(index: int, rng: np.random.Generator) -> object:
+    from trenchbot.sim.world import (
+        BendSection,
+        BoxObstacle,
+        BracketSpec,
+        CylinderObstacle,
+        DebrisObstacle,
+        FloorSpec,
+        Roughness,
+        StraightSection,
+        TrenchLayout,
+        World,
+    )
+
+    half = CHANNEL_WIDTH / 2
+    obstacles: list[object] = []
+    ats = np.sort(rng.uniform(2.0, 11.0, 6))
+    for i, at in enumerate(ats):
+        side = 1.0 if i % 2 == 0 else -1.0
+        kind = SIM_KINDS[(i + index) % 3]
+        if kind == "boxes":
+            width = float(rng.uniform(0.2, 0.35))
+            obstacles.append(BoxObstacle(at=float(at), offset=side * (half - width / 2 - 0.02),
+                                         size=(float(rng.uniform(0.2, 0.5)), width, 0.3)))
+        elif kind == "posts":
+            radius = float(rng.uniform(0.08, 0.15))
+            obstacles.append(CylinderObstacle(at=float(at), offset=side * (half - radius - 0.03), radius=radius, height=0.4))
+        else:
+            radius = float(rng.uniform(0.12, 0.18))
+            obstacles.append(DebrisObstacle(at=float(at), offset=side * (half - radius - 0.02), radius=radius,
+                                            size=0.15, count=8))
+    return World(
+        name=f"table1-{index + 1}", seed=index,
+        trench=TrenchLayout(width=CHANNEL_WIDTH, sections=[
+            StraightSection(length=5.5), BendSection(angle_deg=90.0, radius=1.5), StraightSection(length=5.5)]),
+        floor=FloorSpec(roughness=Roughness(amplitude=0.0)),
+        brackets=BracketSpec(heights=[0.3, 0.6, 0.9], depth=0.2, spacing=1.0),
+        obstacles=obstacles,
+    )
+
+
+def sim_scenes(seed: int = 0) -> list[Scene]:
+    """Three simulated trench worlds, rasterised to ground-truth occupancy grids (see the module doc)."""
+    from trenchbot.sim.gtmap import ground_truth_grid
+    from trenchbot.sim.scene import build_scene as build_sim_scene
+
+    rng = np.random.default_rng([seed, 0x7AB1E1])
+    scenes = []
+    for index in range(3):
+        world = _sim_world(index, rng)
+        sim = build_sim_scene(world)  # type: ignore[arg-type]
+        grid = ground_truth_grid(sim, RESOLUTION)
+        length = sim.world.main_length
+        start = sim.main.to_world(1.0, 0.0)
+        goal = sim.main.to_world(length - 1.0, 0.0)
+        debris = [(float(o.at), float(o.offset), 0.0, 0.0) for o in sim.world.obstacles]
+        scenes.append(Scene(f"sim-{SIM_KINDS[index]}", grid, Pose2D(*start), Pose2D(*goal), debris))
+    return scenes
+
+
+def table1_scenes(seed: int = 0, source: str = "sim") -> list[Scene]:
+    """The three scenes of Table 1: ``source`` is ``sim`` (simulated worlds) or ``grid`` (drawn here)."""
+    if source == "grid":
+        return grid_scenes(seed)
+    if source == "sim":
+        return sim_scenes(seed)
+    raise ValueError(f"unknown scene source {source!r} (sim | grid)")

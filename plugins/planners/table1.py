@@ -81,9 +81,10 @@ def _measure(name: str, scene: Scene, smooth: bool, repeats: int, rrt_seeds: int
     }
 
 
-def run_table1(*, rrt_seeds: int = 30, repeats: int = 20, scene_seed: int = 0, png: Path | None = None) -> dict[str, Any]:
+def run_table1(*, rrt_seeds: int = 30, repeats: int = 20, scene_seed: int = 0, png: Path | None = None,
+               source: str = "sim") -> dict[str, Any]:
     """Measure every planner on every scene; returns {"scenes": [...], "rows": [...]}."""
-    scenes = table1_scenes(scene_seed)
+    scenes = table1_scenes(scene_seed, source)
     rows = []
     for name in PLANNERS:
         for index, scene in enumerate(scenes):
@@ -102,28 +103,31 @@ def run_table1(*, rrt_seeds: int = 30, repeats: int = 20, scene_seed: int = 0, p
         "scenes": [{"name": s.name, "size_cells": list(s.grid.data.shape), "resolution": s.grid.resolution,
                     "start": [s.start.x, s.start.y], "goal": [s.goal.x, s.goal.y], "debris": len(s.debris)}
                    for s in scenes],
-        "rrt_seeds": rrt_seeds, "repeats": repeats, "scene_seed": scene_seed, "rows": rows,
+        "source": source, "rrt_seeds": rrt_seeds, "repeats": repeats, "scene_seed": scene_seed, "rows": rows,
     }
 
 
 def format_table(table: dict[str, Any]) -> str:
     """The table as text: ours beside the paper's, one line per planner and scene."""
     head = (f"{'planner':15s} {'scene':12s} {'time ms':>8s} {'paper':>6s} | {'inflect.':>8s} {'smoothed':>8s} "
-            f"{'paper':>5s} | {'risk':>4s} {'paper':>5s} | {'cuts':>5s} {'clear m':>7s} {'length m':>8s} found")
-    lines = [f"scenes: {', '.join(s['name'] for s in table['scenes'])} "
+            f"{'paper':>5s} | {'risk':>4s} {'sm.':>4s} {'paper':>5s} | {'cuts':>5s} {'clear m':>7s} {'length m':>8s} found")
+    lines = [f"scenes ({table['source']}): {', '.join(s['name'] for s in table['scenes'])} "
              f"({table['scenes'][0]['size_cells'][0]}x{table['scenes'][0]['size_cells'][1]} cells at "
-             f"{table['scenes'][0]['resolution']} m, start {table['scenes'][0]['start']}, goal {table['scenes'][0]['goal']}); "
+             f"{table['scenes'][0]['resolution']} m, start {[round(v, 2) for v in table['scenes'][0]['start']]}, goal {[round(v, 2) for v in table['scenes'][0]['goal']]}); "
              f"RRT over {table['rrt_seeds']} seeds, others {table['repeats']} runs; time = median ms", head, "-" * len(head)]
     for row in table["rows"]:
         own, sm, paper = row["own"], row["smoothed"], row["paper"]
         risk = own["risk"] if row["planner"] != "rrt" else f"{own['high_risk_fraction']:.0%}"
+        sm_risk = sm["risk"] if row["planner"] != "rrt" else f"{sm['high_risk_fraction']:.0%}"
         lines.append(
             f"{row['planner']:15s} {str(row['scene']) + ' ' + row['scene_name']:12s} {own['time_ms_median']:8.3f} "
             f"{paper['time_ms']:6.2f} | {own['inflections']:8.1f} {sm['inflections']:8.1f} {paper['inflections']:5d} | "
-            f"{risk:>4s} {paper['risk']:>5s} | {own['corner_cuts']:5.1f} {own['min_clearance_m']:7.3f} "
+            f"{risk:>4s} {sm_risk:>4s} {paper['risk']:>5s} | {own['corner_cuts']:5.1f} {own['min_clearance_m']:7.3f} "
             f"{own['length_m']:8.3f} {own['found']}/{own['runs']}"
             + (" (fallback)" if own["fallback_used"] else "")
         )
+    lines.append("inflect./risk: the planner's own path; smoothed / sm.: after the shared smoothing step; "
+                 "cuts, clear m, length m: own path (RRT: mean cuts, min clearance, mean length over seeds)")
     lines.append("risk: high = corner cut or collision on the costmap, or clearance < inscribed radius + 1 cell; "
                  "RRT: share of seeds with high risk")
     return "\n".join(lines)

@@ -131,3 +131,10 @@ def test_eval_table1_small(tmp_path, capsys):
             assert row["own"]["corner_cuts"] == 0 and row["own"]["risk"] == "low"
     sizes = {tuple(s["size_cells"]) for s in table["scenes"]}
     assert len(sizes) == 1 and len({tuple(s["start"]) for s in table["scenes"]}) == 1
+    assert table["source"] == "sim"
+
+
+def test_eval_table1_grid_scenes_and_bad_source(capsys):
+    assert main(["eval", "table1", "--scenes", "grid", "--seeds", "1", "--repeats", "1"]) == 0
+    assert "scenes (grid): L-bend, S-bend, junctions" in capsys.readouterr().out
+    assert main(["eval", "table1", "--scenes", "moon"]) == 2

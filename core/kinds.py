@@ -70,10 +70,16 @@ class Perception(Plugin, abc.ABC):
 
     ``inputs`` lists the message types it wants; the runtime hands it each such message (from
     devices and from earlier perception stages) and forwards what it returns downstream.
+
+    ``feeds_slam`` marks a stage whose scans (``LaserScan`` or ``FusedScan``) replace the LIDAR's
+    as SLAM's input (a de-skew or a fusion stage). When several stages do, the last in profile
+    order wins; when none does, SLAM gets the scans that devices produce.
     """
 
     kind: ClassVar[PluginKind] = PluginKind.PERCEPTION
     inputs: ClassVar[tuple[type, ...]] = ()
+    outputs: ClassVar[tuple[type, ...]] = ()
+    feeds_slam: ClassVar[bool] = False
 
     @abc.abstractmethod
     def process(self, message: Message) -> Sequence[Message]: ...

@@ -165,7 +165,7 @@ class Runtime:
         self._counts: Counter[str] = Counter()
         self._bus: ObserverBus | None = None
         self._stop_requested = False
-        self._slam_takes_fused = False
+        self._slam_scan_source: str | None = None  # perception stage whose scans SLAM uses; None = devices
         self.info: RunInfo | None = None
 
     # ------------------------------------------------------------------ build
@@ -195,7 +195,8 @@ class Runtime:
                     f"device {self.profile.chassis!r} cannot drive the tracks (not an Actuator)", key_path="chassis"
                 )
             self.chassis = chassis
-        self._slam_takes_fused = any(FusedScan in getattr(p, "outputs", ()) for _, p in self.perception)
+        feeders = [iid for iid, stage in self.perception if stage.feeds_slam or FusedScan in stage.outputs]
+        self._slam_scan_source = feeders[-1] if feeders else None
 
     def _sort(self, iid: str, instance: Plugin) -> None:
         if isinstance(instance, Device):
@@ -413,18 +414,20 @@ class Runtime:
                 continue
             for output in stage.process(message):
                 self.dispatch(iid, output, after=index)
-        if isinstance(message, FusedScan):
-            self.latest_scan = message.scan
-        elif isinstance(message, LaserScan) and from_device and not self._slam_takes_fused:
-            self.latest_scan = message
+        scan = message if isinstance(message, (LaserScan, FusedScan)) else None
+        slam_scan = scan is not None and (
+            (from_device and self._slam_scan_source is None) or source == self._slam_scan_source
+        )
+        if scan is not None and slam_scan:
+            self.latest_scan = scan.scan if isinstance(scan, FusedScan) else scan
         slam = self.slam
         if slam is None:
             return
-        if isinstance(message, FusedScan) or (
-            isinstance(message, LaserScan) and from_device and not self._slam_takes_fused
-        ):
-            self._slam_scan(slam, message)
-        elif isinstance(message, ImuSample):
+        if scan is not None:
+            if slam_scan:
+                self._slam_scan(slam, scan)
+            return  # other scans (raw LIDAR under a fusion stage, pseudo-laser) are not SLAM input
+        if isinstance(message, ImuSample):
             slam.add_imu(message)
         elif isinstance(message, WheelOdometry):
             slam.add_odometry(message)

@@ -103,6 +103,7 @@ class LidarDeskew(Perception):
     name: ClassVar[str] = "lidar-deskew"
     inputs: ClassVar[tuple[type, ...]] = (LaserScan, ImuSample, WheelOdometry, AttitudeEstimate)
     outputs: ClassVar[tuple[type, ...]] = (LaserScan,)
+    feeds_slam: ClassVar[bool] = True  # de-skewed scans replace the raw LIDAR scans as SLAM input
 
     class Config(PluginConfig):
         lidar: str = Field("lidar", description="robot mount name of the LIDAR")

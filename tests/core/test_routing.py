@@ -78,3 +78,33 @@ def test_slam_gets_only_fused_scans_when_a_stage_fuses(register_plugin, make_run
     runtime, summary = run(make_runtime, with_fusion=True)
     assert runtime.instances["slam"].seen == ["FusedScan"] * 10
     assert summary.messages["fuse"] == 10
+
+
+class Shifter(Perception):
+    """Re-stamps LIDAR scans in another frame, as a de-skew stage would, and feeds SLAM."""
+
+    name: ClassVar[str] = "re-frame"
+    inputs: ClassVar[tuple[type, ...]] = (LaserScan,)
+    outputs: ClassVar[tuple[type, ...]] = (LaserScan,)
+    feeds_slam: ClassVar[bool] = True
+
+    def process(self, message):
+        if message.header.frame_id != "laser":
+            return []
+        return [LaserScan(Header(message.header.stamp, "laser_corrected"), message.angle_min, message.angle_max,
+                          message.angle_increment, 0.0, 0.1, 0.1, 12.0, message.ranges)]
+
+
+def test_slam_gets_scans_of_the_last_stage_that_feeds_it(register_plugin, make_runtime):
+    register_plugin(Doubler, Counter, Shifter)
+    profile = {
+        "name": "routing",
+        "devices": {"chassis": {"type": "loopback-chassis"}, "lidar": {"type": "loopback-lidar"}},
+        "perception": {"shift": {"type": "re-frame"}},
+        "slam": {"type": "scan-counter"},
+        "mission": {"duration_s": 1.0},
+    }
+    runtime = make_runtime(profile)
+    assert runtime.run().status == "completed"
+    assert runtime.instances["slam"].seen == ["LaserScan"] * 10
+    assert runtime.latest_scan.header.frame_id == "laser_corrected"

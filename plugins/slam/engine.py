@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, WheelOdometry
+from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.geometry import between, compose, rot, transform_points, wrap
 from trenchbot.plugins.slam.grid_map import LogOddsGrid
 from trenchbot.plugins.slam.imu import ImuTracker, rotation_angle, tilt_angle
@@ -43,15 +44,14 @@ from trenchbot.plugins.slam.scan_matching import (
     PointSubmap,
     correlative_search,
     icp_point_to_line,
+    scan_normals,
     scan_points,
     voxel_filter,
 )
 
 
-class EngineConfig(BaseModel):
+class EngineConfig(PluginConfig):
     """Parameters of the engine; the SLAM plugins expose them as their Config."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     # keyframe policy (paper eqs. 10-11)
     policy: Literal["adaptive", "fixed"] = Field("adaptive", description="adaptive (paper) or fixed spacing")
@@ -118,6 +118,7 @@ class Keyframe:
     scan_index: int
     stamp: float
     points: np.ndarray  # scan frame, voxelised
+    normals: np.ndarray  # scan frame
     scan: LaserScan
     odom: np.ndarray | None
     attitude: np.ndarray | None
@@ -341,7 +342,7 @@ class GraphSlamEngine:
             self._submap_field = LikelihoodField(self._submap.points, resolution=0.05, sigma=0.1)
         _, guess = correlative_search(
             self._submap_field, pts, predicted, window_xy=cfg.recover_window_xy,
-            window_yaw=math.radians(cfg.recover_window_yaw_deg), step_yaw=math.radians(0.5),
+            window_yaw=math.radians(cfg.recover_window_yaw_deg), step_xy=0.05, step_yaw=math.radians(1.0),
         )
         second = self._icp(pts, self._submap, guess, predicted, prior_info * 0.01)
         self._recovered = second.inlier_fraction > first.inlier_fraction
@@ -426,8 +427,9 @@ class GraphSlamEngine:
         cfg = self.config
         index = self.graph.add_node(pose)
         attitude = self.imu.attitude() if self.imu_active else None
-        kf = Keyframe(index, len(self.scans), t, voxel_filter(pts, cfg.submap_voxel * 0.5), scan, odom,
-                      attitude, self._travelled)
+        kf_pts = voxel_filter(pts, cfg.submap_voxel * 0.5)
+        kf = Keyframe(index, len(self.scans), t, kf_pts, scan_normals(kf_pts), scan, odom, attitude,
+                      self._travelled)
         self.keyframes.append(kf)
         self.stats.keyframes += 1
         if not first:
@@ -482,11 +484,17 @@ class GraphSlamEngine:
 
     def _rebuild_submap(self) -> None:
         cfg = self.config
-        chunk = []
-        for kf in self.keyframes[-cfg.submap_keyframes:]:
-            chunk.append(transform_points(self.graph.poses[kf.index], kf.points))
-        self._submap = PointSubmap(np.vstack(chunk), voxel=cfg.submap_voxel)
+        self._submap = self._keyframe_submap(self.keyframes[-cfg.submap_keyframes:][::-1])
         self._submap_field = None
+
+    def _keyframe_submap(self, keyframes: list[Keyframe]) -> PointSubmap:
+        """Keyframe points and normals moved to the map frame (earlier keyframes in the list win a voxel)."""
+        pts, nrm = [], []
+        for kf in keyframes:
+            pose = self.graph.poses[kf.index]
+            pts.append(transform_points(pose, kf.points))
+            nrm.append(kf.normals @ rot(pose[2]).T)
+        return PointSubmap.from_parts(np.vstack(pts), np.vstack(nrm), voxel=self.config.submap_voxel)
 
     # ------------------------------------------------------------------ loop closure
 
@@ -543,9 +551,8 @@ class GraphSlamEngine:
         if cached is not None:
             return cached
         lo, hi = max(0, cand - cfg.loop_submap_half), min(len(self.keyframes), cand + cfg.loop_submap_half + 1)
-        pts = np.vstack([transform_points(self.graph.poses[k.index], k.points) for k in self.keyframes[lo:hi]])
-        submap = PointSubmap(pts, voxel=cfg.submap_voxel)
-        built = (LikelihoodField(submap.points, resolution=0.05, sigma=0.1), submap)
+        submap = self._keyframe_submap(self.keyframes[lo:hi])
+        built = (LikelihoodField(submap.points, resolution=0.1, sigma=0.15), submap)
         self._loop_fields[key] = built
         return built
 

@@ -79,8 +79,161 @@ class PointSubmap:
         self.planarity = planarity
         self.min_planarity = min_planarity
 
+    @classmethod
+    def from_parts(cls, points: Points, normals: Points, *, voxel: float = 0.05) -> PointSubmap:
+        """A submap from points whose normals are already known (one point kept per voxel, first wins)."""
+        self = cls.__new__(cls)
+        if points.shape[0] and voxel > 0:
+            keys = np.floor(points / voxel).astype(np.int64)
+            flat = keys[:, 0] * 73856093 ^ keys[:, 1] * 19349663
+            _, first = np.unique(flat, return_index=True)
+            points, normals = points[first], normals[first]
+        self.points = points
+        self.normals = normals
+        self.planarity = np.ones(points.shape[0])
+        self.min_planarity = 0.0
+        self.tree = cKDTree(points) if points.shape[0] else None
+        return self
+
     def __len__(self) -> int:
         return int(self.points.shape[0])
+
+    def grid(self, cell: float = 0.2) -> tuple:
+        """Bucket index of the points for the numba matcher (built once per submap)."""
+        cached = getattr(self, "_grid", None)
+        if cached is None or cached[0] != cell:
+            cached = (cell, *_build_grid(np.ascontiguousarray(self.points), cell))
+            self._grid = cached
+        return cached[1:]
+
+
+@numba.njit(cache=True)
+def _build_grid(points, cell):  # pragma: no cover - numba
+    n = points.shape[0]
+    ox = points[:, 0].min() - cell
+    oy = points[:, 1].min() - cell
+    nx = int((points[:, 0].max() - ox) / cell) + 2
+    ny = int((points[:, 1].max() - oy) / cell) + 2
+    counts = np.zeros(nx * ny + 1, dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cx = int((points[i, 0] - ox) / cell)
+        cy = int((points[i, 1] - oy) / cell)
+        keys[i] = cy * nx + cx
+        counts[keys[i] + 1] += 1
+    for c in range(nx * ny):
+        counts[c + 1] += counts[c]
+    fill = counts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[keys[i]]] = i
+        fill[keys[i]] += 1
+    return ox, oy, nx, ny, counts, order
+
+
+@numba.njit(cache=True, fastmath=True)
+def _nearest(px, py, gate, pts, ox, oy, nx, ny, cell, start, order):  # pragma: no cover - numba
+    """Index of the nearest grid point within ``gate`` of (px, py), or -1."""
+    cx = int((px - ox) / cell)
+    cy = int((py - oy) / cell)
+    reach = int(gate / cell) + 1
+    best = gate * gate
+    best_i = -1
+    for yy in range(max(cy - reach, 0), min(cy + reach + 1, ny)):
+        for xx in range(max(cx - reach, 0), min(cx + reach + 1, nx)):
+            c = yy * nx + xx
+            for k in range(start[c], start[c + 1]):
+                j = order[k]
+                dx = pts[j, 0] - px
+                dy = pts[j, 1] - py
+                d = dx * dx + dy * dy
+                if d < best:
+                    best = d
+                    best_i = j
+    return best_i
+
+
+@numba.njit(cache=True, fastmath=True)
+def _icp_kernel(src, pts, nrm, ox, oy, nx, ny, cell, start, order, x0, max_iter, max_dist, min_dist,
+                huber, sigma, prior, prior_info, use_prior, tol, inlier_dist):  # pragma: no cover - numba
+    x = x0.copy()
+    n = src.shape[0]
+    gate = max_dist
+    h = np.zeros((3, 3))
+    converged = False
+    it = 0
+    inl = 0
+    sq = 0.0
+    for it in range(1, max_iter + 1):
+        c = math.cos(x[2])
+        s = math.sin(x[2])
+        h[:, :] = 0.0
+        g = np.zeros(3)
+        found = 0
+        inl = 0
+        sq = 0.0
+        for i in range(n):
+            rx = c * src[i, 0] - s * src[i, 1]
+            ry = s * src[i, 0] + c * src[i, 1]
+            qx = rx + x[0]
+            qy = ry + x[1]
+            j = _nearest(qx, qy, gate, pts, ox, oy, nx, ny, cell, start, order)
+            if j < 0:
+                continue
+            found += 1
+            n0 = nrm[j, 0]
+            n1 = nrm[j, 1]
+            r = n0 * (qx - pts[j, 0]) + n1 * (qy - pts[j, 1])
+            ar = abs(r)
+            if ar < inlier_dist:
+                inl += 1
+                sq += r * r
+            w = 1.0 if ar <= huber else huber / ar
+            j2 = n0 * (-ry) + n1 * rx
+            jac0, jac1 = n0, n1
+            h[0, 0] += w * jac0 * jac0
+            h[0, 1] += w * jac0 * jac1
+            h[0, 2] += w * jac0 * j2
+            h[1, 1] += w * jac1 * jac1
+            h[1, 2] += w * jac1 * j2
+            h[2, 2] += w * j2 * j2
+            g[0] += w * jac0 * r
+            g[1] += w * jac1 * r
+            g[2] += w * j2 * r
+        if found < 3:
+            break
+        h[1, 0] = h[0, 1]
+        h[2, 0] = h[0, 2]
+        h[2, 1] = h[1, 2]
+        inv_s2 = 1.0 / (sigma * sigma)
+        for a in range(3):
+            g[a] *= inv_s2
+            for b in range(3):
+                h[a, b] *= inv_s2
+        ht = h.copy()
+        if use_prior:
+            e = x - prior
+            e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
+            ht += prior_info
+            g += prior_info @ e
+        for a in range(3):
+            ht[a, a] += 1e-9
+        step = -np.linalg.solve(ht, g)
+        x += step
+        x[2] = (x[2] + math.pi) % (2.0 * math.pi) - math.pi
+        gate = max(min_dist, gate * 0.7)
+        if abs(step[0]) + abs(step[1]) < tol and abs(step[2]) < tol and gate <= min_dist:
+            converged = True
+            break
+    return x, h, inl, sq, it, converged
+
+
+def scan_normals(points: Points, k: int = 7) -> Points:
+    """Normals of a scan's own points (PCA of the k nearest neighbours)."""
+    if points.shape[0] < 3:
+        return np.tile([1.0, 0.0], (points.shape[0], 1))
+    normals, _ = estimate_normals(points, cKDTree(points), k)
+    return normals
 
 
 @dataclass(slots=True)
@@ -110,62 +263,25 @@ def icp_point_to_line(
 ) -> IcpResult:
     """Register ``source`` (scan frame) to ``submap`` (map frame), starting from pose ``initial``.
 
-    The correspondence gate shrinks from ``max_distance`` to ``min_distance`` over the iterations.
-    ``prior`` / ``prior_information`` add the term ``(x - prior)^T I (x - prior)`` (yaw wrapped).
+    Gauss-Newton on point-to-line distances (Censi's PL-ICP residual) with a Huber kernel, in
+    numba; correspondences are the nearest submap point within a gate that shrinks from
+    ``max_distance`` to ``min_distance``. ``prior`` / ``prior_information`` add the term
+    ``(x - prior)^T I (x - prior)`` (yaw wrapped). The information is that of the point terms only.
     """
     x = np.asarray(initial, dtype=np.float64).copy()
-    if submap.tree is None or source.shape[0] < 3:
+    if len(submap) < 3 or source.shape[0] < 3:
         return IcpResult(x, np.zeros((3, 3)), 0.0, math.inf, 0, False)
-    n = source.shape[0]
-    gate = max_distance
-    converged = False
-    it = 0
-    inliers = np.zeros(n, dtype=bool)
-    residual = np.zeros(n)
-    h = np.zeros((3, 3))
-    for it in range(1, max_iterations + 1):
-        moved = transform_points(x, source)
-        dist, idx = submap.tree.query(moved, k=1, distance_upper_bound=gate)
-        found = np.isfinite(dist)
-        if found.sum() < 3:
-            break
-        q = moved[found]
-        m = submap.points[idx[found]]
-        nrm = submap.normals[idx[found]]
-        residual_f = np.einsum("ij,ij->i", nrm, q - m)
-        # d(q)/d(yaw) = perp(q - t)
-        rel = q - x[:2]
-        dq_dyaw = np.column_stack((-rel[:, 1], rel[:, 0]))
-        jac = np.column_stack((nrm[:, 0], nrm[:, 1], np.einsum("ij,ij->i", nrm, dq_dyaw)))
-        abs_r = np.abs(residual_f)
-        w = np.where(abs_r <= huber, 1.0, huber / np.maximum(abs_r, 1e-12))
-        jw = jac * w[:, None]
-        h = (jw.T @ jac) / sigma**2
-        g = (jw.T @ residual_f) / sigma**2
-        if prior is not None and prior_information is not None:
-            e = x - prior
-            e[2] = wrap(e[2])
-            h_total = h + prior_information
-            g = g + prior_information @ e
-        else:
-            h_total = h
-        try:
-            step = -np.linalg.solve(h_total + 1e-9 * np.eye(3), g)
-        except np.linalg.LinAlgError:
-            break
-        x = x + step
-        x[2] = wrap(x[2])
-        inliers = np.zeros(n, dtype=bool)
-        inliers[np.flatnonzero(found)] = abs_r < inlier_distance
-        residual = np.zeros(n)
-        residual[np.flatnonzero(found)] = residual_f
-        gate = max(min_distance, gate * 0.7)
-        if abs(step[0]) + abs(step[1]) < tolerance and abs(step[2]) < tolerance and gate <= min_distance:
-            converged = True
-            break
-    inl = int(inliers.sum())
-    rmse = float(np.sqrt(np.mean(residual[inliers] ** 2))) if inl else math.inf
-    return IcpResult(x, h, inl / n, rmse, it, converged)
+    ox, oy, nx, ny, start, order = submap.grid(max(0.2, min_distance))
+    use_prior = prior is not None and prior_information is not None
+    pr = np.asarray(prior if use_prior else x, dtype=np.float64)
+    pi = np.asarray(prior_information if use_prior else np.zeros((3, 3)), dtype=np.float64)
+    pose, h, inl, sq, it, converged = _icp_kernel(
+        np.ascontiguousarray(source, dtype=np.float64), submap.points, np.ascontiguousarray(submap.normals),
+        ox, oy, nx, ny, max(0.2, min_distance), start, order, x, max_iterations, max_distance, min_distance,
+        huber, sigma, pr, pi, use_prior, tolerance, inlier_distance,
+    )
+    rmse = math.sqrt(sq / inl) if inl else math.inf
+    return IcpResult(pose, h, inl / source.shape[0], rmse, int(it), bool(converged))
 
 
 # --------------------------------------------------------------------------- correlative search
@@ -228,11 +344,18 @@ def correlative_search(
     *,
     window_xy: float = 1.0,
     window_yaw: float = math.radians(15.0),
-    step_xy: float = 0.05,
-    step_yaw: float = math.radians(1.0),
+    step_xy: float = 0.1,
+    step_yaw: float = math.radians(2.0),
+    max_points: int = 200,
 ) -> tuple[float, npt.NDArray[np.float64]]:
-    """Best (score in [0, 1], pose) of ``source`` on ``field`` in a window around ``guess``."""
+    """Best (score in [0, 1], pose) of ``source`` on ``field`` in a window around ``guess``.
+
+    The search is coarse (``step_xy``, ``step_yaw``); refine the result with ICP. At most
+    ``max_points`` source points (evenly subsampled) are scored.
+    """
     g = np.asarray(guess, dtype=np.float64)
+    if source.shape[0] > max_points:
+        source = source[:: int(math.ceil(source.shape[0] / max_points))]
     n_yaw = int(round(window_yaw / step_yaw))
     yaws = g[2] + np.arange(-n_yaw, n_yaw + 1) * step_yaw
     n_xy = int(round(window_xy / step_xy))

@@ -1,0 +1,122 @@
+"""The paper's SLAM (``adaptive``) and its fixed-keyframe ablation (``fixed-keyframe``).
+
+Both run :class:`~trenchbot.plugins.slam.engine.GraphSlamEngine`; they differ only in the keyframe
+policy. ``adaptive``: tilt test (AAE < theta from the IMU attitude) and ATE_trans > tau from
+registration, K consecutive failures -> degraded. ``fixed-keyframe``: a keyframe every ``tau_m``
+of odometry, every scan registered whatever its tilt (the paper without its adaptive selection).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from trenchbot.core.kinds import Slam
+from trenchbot.core.messages import (
+    AttitudeEstimate,
+    FusedScan,
+    Header,
+    ImuSample,
+    LaserScan,
+    Message,
+    OccupancyGrid,
+    PoseStamped,
+    WheelOdometry,
+)
+from trenchbot.plugins.slam.engine import EngineConfig, GraphSlamEngine
+from trenchbot.plugins.slam.geometry import to_pose
+
+
+class _GraphSlam(Slam):
+    """Shared plumbing of the keyframe graph SLAM plugins."""
+
+    Config: ClassVar[type[EngineConfig]] = EngineConfig
+    config: EngineConfig
+
+    def on_configure(self) -> None:
+        mount = self.context.robot.mount("lidar").transform()
+        offset = np.array([mount.x, mount.y, mount.attitude.yaw])
+        self.engine = GraphSlamEngine(self.config, lidar_offset=offset)
+        self._poses: list[PoseStamped] = []
+        self._map: OccupancyGrid | None = None
+        self._map_version = -1
+        self._finished = False
+        self.rejected_scans = 0
+
+    def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped:
+        laser = scan.scan if isinstance(scan, FusedScan) else scan
+        pose = self.engine.add_scan(laser)
+        stamped = PoseStamped(Header(laser.header.stamp, "map"), to_pose(pose))
+        self._poses.append(stamped)
+        self._finished = False
+        return stamped
+
+    def add_imu(self, sample: ImuSample) -> None:
+        self.engine.add_imu(sample)
+
+    def add_odometry(self, odometry: WheelOdometry) -> None:
+        self.engine.add_odometry(odometry)
+
+    def add_message(self, message: Message) -> None:
+        if isinstance(message, AttitudeEstimate):
+            self.engine.add_attitude(message)
+
+    def finish(self) -> None:
+        """Final optimisation over every keyframe; idempotent until new scans arrive."""
+        if not self._finished:
+            self.engine.finish()
+            self._finished = True
+
+    def on_deactivate(self) -> None:
+        self.finish()
+
+    def pose(self) -> PoseStamped | None:
+        return self._poses[-1] if self._poses else None
+
+    def trajectory(self) -> list[PoseStamped]:
+        traj = self.engine.trajectory()
+        return [PoseStamped(Header(float(t), "map"), to_pose(p)) for t, p in zip(self.engine.stamps(), traj,
+                                                                                    strict=True)]
+
+    def map(self) -> OccupancyGrid:
+        version = (len(self.engine.keyframes), self.engine.stats.optimizations, self._finished)
+        if self._map is None or version != self._map_version:
+            if not self.engine.keyframes:
+                from trenchbot.plugins.slam.grid_map import LogOddsGrid
+
+                self._map = LogOddsGrid(self.config.map_resolution).to_occupancy_grid()
+            else:
+                self._map = self.engine.build_map().to_occupancy_grid()
+            self._map_version = version  # type: ignore[assignment]
+        return self._map
+
+    def metrics(self) -> dict[str, Any]:
+        out = self.engine.metrics()
+        out["method"] = self.name
+        return out
+
+    def degraded(self) -> bool:
+        return self.engine.degraded
+
+
+class AdaptiveSlam(_GraphSlam):
+    """The paper's SLAM: adaptive keyframes (AAE/ATE_trans/K), LIDAR/IMU/odometry pose graph, loop closure."""
+
+    name: ClassVar[str] = "adaptive"
+
+    class Config(EngineConfig):
+        policy: Literal["adaptive", "fixed"] = Field("adaptive", description="keyframe policy")
+
+
+class FixedKeyframeSlam(_GraphSlam):
+    """The paper's SLAM without adaptive selection: a keyframe every tau_m of odometry, no tilt test."""
+
+    name: ClassVar[str] = "fixed-keyframe"
+
+    class Config(EngineConfig):
+        policy: Literal["adaptive", "fixed"] = Field("fixed", description="keyframe policy")
+
+
+PLUGINS = [AdaptiveSlam, FixedKeyframeSlam]

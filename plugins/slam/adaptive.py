@@ -12,7 +12,6 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.kinds import Slam
 from trenchbot.core.messages import (
     AttitudeEstimate,

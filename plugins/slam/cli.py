@@ -20,7 +20,6 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
-
 from trenchbot.core.errors import ConfigError, LogFormatError, SlamError
 from trenchbot.core.mapio import save_map
 from trenchbot.core.messages import LaserScan, OccupancyGrid, Pose2D, stamp_of
@@ -121,7 +120,7 @@ def run_log(
         "log_duration_s": float(getattr(device, "duration", 0.0)),
         "slam_metrics": engine_slam.metrics(),
         "input": _input_stats(device),
-        "trajectory_poses": int(len(traj)),
+        "trajectory_poses": len(traj),
     }
     scans_in = sum(1 for m in getattr(device, "messages", []) if isinstance(m, LaserScan))
     metrics["scans_in_log"] = scans_in

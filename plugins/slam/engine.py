@@ -32,7 +32,6 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, WheelOdometry
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.geometry import between, compose, rot, transform_points, wrap

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from trenchbot.core.errors import LogFormatError
 from trenchbot.plugins.slam.geometry import between, wrap
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-
 from trenchbot.core.messages import Pose2D
 
 Vec3 = npt.NDArray[np.float64]

@@ -15,11 +15,10 @@ otherwise estimated from the first ``bias_window_s`` of data if the robot is at 
 
 from __future__ import annotations
 
-import math
 import bisect
+import math
 
 import numpy as np
-
 from trenchbot.core.messages import AttitudeEstimate, ImuSample
 from trenchbot.plugins.perception import so3
 from trenchbot.plugins.perception.preintegration import ImuPreintegrator

@@ -15,10 +15,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.errors import SlamError
 from trenchbot.core.kinds import Slam
-from trenchbot.core.messages import FusedScan, Header, LaserScan, OccupancyGrid, Pose2D, PoseStamped, WheelOdometry
+from trenchbot.core.messages import (
+    FusedScan,
+    Header,
+    LaserScan,
+    OccupancyGrid,
+    Pose2D,
+    PoseStamped,
+    WheelOdometry,
+)
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.geometry import between, compose
 from trenchbot.plugins.slam.grid_map import LogOddsGrid

@@ -17,7 +17,6 @@ import numpy as np
 import numpy.typing as npt
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
-
 from trenchbot.core.errors import SlamError
 from trenchbot.plugins.slam.geometry import between, wrap
 
@@ -246,4 +245,4 @@ def information_from_sigmas(sx: float, sy: float, syaw: float) -> np.ndarray:
     return np.diag([1.0 / sx**2, 1.0 / sy**2, 1.0 / syaw**2])
 
 
-__all__ = ["Factor", "PoseGraph", "OptimizationReport", "information_from_sigmas", "relative", "math"]
+__all__ = ["Factor", "OptimizationReport", "PoseGraph", "information_from_sigmas", "math", "relative"]

@@ -21,9 +21,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
-
 from trenchbot.core.messages import LaserScan
-from trenchbot.plugins.slam.geometry import transform_points, wrap
+from trenchbot.plugins.slam.geometry import wrap
 
 Points = npt.NDArray[np.float64]
 
@@ -164,7 +163,7 @@ def _icp_kernel(src, pts, nrm, ox, oy, nx, ny, cell, start, order, x0, max_iter,
     it = 0
     inl = 0
     sq = 0.0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 - returned after the loop
         c = math.cos(x[2])
         s = math.sin(x[2])
         h[:, :] = 0.0
@@ -355,10 +354,10 @@ def correlative_search(
     """
     g = np.asarray(guess, dtype=np.float64)
     if source.shape[0] > max_points:
-        source = source[:: int(math.ceil(source.shape[0] / max_points))]
-    n_yaw = int(round(window_yaw / step_yaw))
+        source = source[:: math.ceil(source.shape[0] / max_points)]
+    n_yaw = round(window_yaw / step_yaw)
     yaws = g[2] + np.arange(-n_yaw, n_yaw + 1) * step_yaw
-    n_xy = int(round(window_xy / step_xy))
+    n_xy = round(window_xy / step_xy)
     score, x, y, yaw = _correlate(
         field.field, field.origin[0], field.origin[1], field.resolution,
         np.ascontiguousarray(source[:, 0]), np.ascontiguousarray(source[:, 1]),

@@ -27,7 +27,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.errors import LogFormatError
 from trenchbot.core.kinds import Device
 from trenchbot.core.messages import (
@@ -191,7 +190,7 @@ def scan_ros1_records(path: Path, stats: BagStats) -> Iterator[RawMessage]:
                 fields = _parse_header(body, 0, len(body)) or {}
                 msgtype = normalise_type(fields.get("type", b"").decode("utf-8", "replace"))
                 connections[conn] = (topic, msgtype)
-                for c, t, raw in [p for p in pending if p[0] == conn]:
+                for _, t, raw in [p for p in pending if p[0] == conn]:
                     yield RawMessage(topic, msgtype, t, raw, True)
                 pending[:] = [p for p in pending if p[0] != conn]
             elif op == 0x02:  # message data

@@ -26,7 +26,6 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
-
 from trenchbot.core.errors import LogFormatError
 from trenchbot.core.kinds import Device
 from trenchbot.core.messages import Header, LaserScan, Message, Pose2D, WheelOdometry, stamp_of

@@ -51,7 +51,7 @@ class PtyFake:
 
     what = "fake device"
     #: bytes the fake holds for a host that does not read (older ones are dropped)
-    max_backlog = 65536
+    max_backlog = 1 << 18
 
     def __init__(self, *, link: str | Path | None = None, seed: int = 0, tick_s: float = 0.002) -> None:
         self.link = Path(link) if link is not None else None

@@ -117,8 +117,9 @@ def test_fifo_device_delivers_about_200_samples_per_second(wall_context: Runtime
         dev.setup()
         t0 = wall_context.clock.now()
         samples = drain(dev, lambda got: len(got) >= 60)
-        span = samples[-1].header.stamp - samples[0].header.stamp
-        assert 50 / 0.4 < (len(samples) - 1) / span < 400
+        steps = np.diff([m.header.stamp for m in samples])
+        assert np.median(steps) == pytest.approx(1 / 200, rel=0.05)  # stamped at the sample period
+        assert np.all(steps > 0)
     finally:
         dev.close()
     assert t0 >= 0

@@ -35,6 +35,6 @@ def test_the_robot_pipeline_runs_on_the_real_drivers_against_the_fakes(tmp_path)
     summary = Runtime(profile, output_dir=tmp_path).run()
     assert summary.status == "completed", summary.error
     counts = summary.messages
-    assert counts["imu"] > 250  # ~200 Hz for 2 s
+    assert counts["imu"] > 150  # ~200 Hz for 2 s (a starved FIFO overflows and is reset, as on the chip)
     assert counts["lidar"] >= 10  # ~10 revolutions per second
     assert counts["chassis"] >= 50 and counts["depth"] >= 20 and counts["env"] >= 7

@@ -197,5 +197,13 @@ def table1_scenes(seed: int = 0, source: str = "sim") -> list[Scene]:
     if source == "grid":
         return grid_scenes(seed)
     if source == "sim":
+        try:
+            import trenchbot.sim.gtmap
+            import trenchbot.sim.scene  # noqa: F401
+        except Exception as exc:  # the simulator is another package: say why and how to go on
+            from trenchbot.core.errors import ConfigError
+
+            raise ConfigError(f"simulated scenes unavailable ({type(exc).__name__}: {exc}); "
+                              "use --scenes grid") from None
         return sim_scenes(seed)
     raise ValueError(f"unknown scene source {source!r} (sim | grid)")

@@ -12,6 +12,9 @@ from trenchbot.core.cli import main
 from trenchbot.plugins.sensors.chassis.fake import FakeChassis
 from trenchbot.plugins.sensors.rplidar.fake import FakeRplidar
 
+# the first CLI call imports every plugin package (numba compiles included): allow for a loaded machine
+pytestmark = pytest.mark.timeout(180)
+
 
 def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
     rc = main(list(args))

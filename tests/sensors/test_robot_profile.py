@@ -9,6 +9,8 @@ import pytest
 from trenchbot.core.profile import load_profile
 from trenchbot.core.runtime import Runtime
 
+pytestmark = pytest.mark.timeout(180)  # loading profiles imports every plugin package
+
 
 def test_robot_profile_checks_without_hardware() -> None:
     profile = load_profile("robot")

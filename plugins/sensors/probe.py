@@ -13,6 +13,7 @@ import math
 import time
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError, DeviceError, DeviceTimeout
@@ -220,7 +221,7 @@ def probe_depth(redist: str | None, frames: int, fake: bool, as_json: bool) -> N
             stats = {
                 "valid_fraction": round(float(valid.mean()), 4),
                 "min_m": float(raw[valid].min()) / 1000.0 if valid.any() else math.nan,
-                "median_m": float(__import__("numpy").median(raw[valid])) / 1000.0 if valid.any() else math.nan,
+                "median_m": float(np.median(raw[valid])) / 1000.0 if valid.any() else math.nan,
                 "max_m": float(raw[valid].max()) / 1000.0 if valid.any() else math.nan,
             }
             _emit(stats, as_json)

@@ -104,14 +104,16 @@ def probe_lidar(
         link.close()
 
 
-def probe_imu(bus: str, address: str, samples: int, fifo: bool, calibrate: int, as_json: bool) -> None:
+def probe_imu(bus: str, address: str, samples: int, fifo: bool, calibrate: int, as_json: bool,
+              fake: bool = False) -> None:
     from trenchbot.plugins.sensors.mpu6050 import registers as r
     from trenchbot.plugins.sensors.mpu6050.driver import Mpu6050, open_smbus
+    from trenchbot.plugins.sensors.mpu6050.fake import FakeMpu6050Bus
 
     addr = _int(address, "--address")
     bus_ref: int | str = int(bus) if bus.isdigit() else bus
-    where = f"/dev/i2c-{bus_ref}" if isinstance(bus_ref, int) else bus_ref
-    handle = open_smbus(bus_ref)
+    where = "fake I2C bus" if fake else (f"/dev/i2c-{bus_ref}" if isinstance(bus_ref, int) else bus_ref)
+    handle = FakeMpu6050Bus() if fake else open_smbus(bus_ref)
     try:
         chip = Mpu6050(handle, addr, where=where)
         try:
@@ -280,10 +282,11 @@ def register_commands(app: typer.Typer) -> None:
         samples: Annotated[int, typer.Option("--samples", help="Samples to print.")] = 10,
         fifo: Annotated[bool, typer.Option("--fifo/--burst", help="Read the FIFO or burst-read the registers.")] = False,
         calibrate: Annotated[int, typer.Option("--calibrate", help="Samples at rest for the gyro bias (0 = none).")] = 0,
+        fake: Annotated[bool, typer.Option("--fake", help="A register-level fake chip instead of the bus.")] = False,
         as_json: JsonOption = False,
     ) -> None:
         """MPU6050: WHO_AM_I (clone values are reported, not refused), set-up for 200 Hz, samples."""
-        probe_imu(bus, address, samples, fifo, calibrate, as_json)
+        probe_imu(bus, address, samples, fifo, calibrate, as_json, fake)
 
     @probe.command("chassis")
     def chassis_cmd(

@@ -101,3 +101,13 @@ def test_the_console_script_probes_a_fake_lidar(fakes: list[Any]) -> None:
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert [json.loads(line) for line in done.stdout.splitlines()] == [r.as_json() for r in fake.complete_revolutions()[:2]]
+
+
+def test_probe_imu_on_the_fake_chip_and_on_a_missing_bus(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, out, _ = run(capsys, "probe", "imu", "--fake", "--fifo", "--samples", "5", "--calibrate", "10", "--json")
+    assert rc == 0
+    header, *samples = (json.loads(line) for line in out.splitlines())
+    assert header["who_am_i"] == "0x68" and header["rate_hz"] == 200.0 and len(samples) == 5
+    assert samples[-1]["accel_m_s2"][2] == pytest.approx(9.81, abs=0.1)
+    rc, _, err = run(capsys, "probe", "imu", "--bus", "/dev/i2c-trenchbot-none")
+    assert rc == 1 and "cannot open I2C bus /dev/i2c-trenchbot-none" in err

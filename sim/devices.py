@@ -22,6 +22,7 @@ from trenchbot.core.messages import (
     GAS_UNITS,
     Attitude,
     CameraIntrinsics,
+    DepthImage,
     GasReading,
     GasSpecies,
     Header,
@@ -37,7 +38,8 @@ from trenchbot.core.messages import (
     WheelOdometry,
 )
 from trenchbot.core.plugin import PluginConfig
-from trenchbot.sim.noise import NoiseTable, depth_noise, lidar_noise
+from trenchbot.sim.noise import NoiseTable, lidar_noise
+from trenchbot.sim.raycast import finish_depth
 from trenchbot.sim.sensors import (
     ASTRA_HFOV_DEG,
     ASTRA_VFOV_DEG,
@@ -45,10 +47,11 @@ from trenchbot.sim.sensors import (
     depth_image,
     gas_at,
     humidity_at,
+    inverse_depth,
     scan_ranges,
     temperature_at,
 )
-from trenchbot.sim.simulator import Simulation, make_depth, make_scan
+from trenchbot.sim.simulator import Simulation, make_scan
 
 
 class TrenchSim(Device):
@@ -206,10 +209,12 @@ class FakeDepth(_SimFake):
         out: list[Message] = []
         for stamp in self._due(c.rate_hz, until):
             state = self.sim.state_at(stamp)
-            depth, _, _, _ = depth_image(self.sim.scene, self.sim.body_pose(state), mount, self.intrinsics, stamp,
-                                         far=c.range_max + 0.5)
-            depth = depth_noise(depth, self.rng, sigma_a=c.sigma_a, sigma_b=c.sigma_b, dropout=c.dropout, table=self.noise)
-            out.append(make_depth(depth, self.intrinsics, stamp, range_min=c.range_min, range_max=c.range_max, frame_id=c.frame_id))
+            inv = inverse_depth(self.sim.scene, self.sim.body_pose(state), mount, self.intrinsics, stamp,
+                                far=c.range_max + 0.5)
+            n = inv.size
+            depth = finish_depth(inv, self.noise.normal(n), self.noise.uniform(n), c.sigma_a, c.sigma_b,
+                                 0.001, c.dropout, c.range_min, c.range_max)
+            out.append(DepthImage(Header(stamp, c.frame_id), depth, self.intrinsics, c.range_min, c.range_max))
         return out
 
 

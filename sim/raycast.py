@@ -29,7 +29,7 @@ def _raster_triangle(
     bx: float, by: float, bz: float,
     cx_: float, cy_: float, cz: float,
     fx: float, fy: float, cx: float, cy: float,
-    inv_depth: np.ndarray, ids: np.ndarray, tri_id: int,
+    inv_depth: np.ndarray, ids: np.ndarray, tri_id: int, write_ids: bool,
 ) -> None:
     """Scan-convert one camera-frame triangle (all z >= near): per row, the exact pixel span
     where the three barycentric weights are >= 0, then 1/z stepped linearly along the span."""
@@ -98,7 +98,8 @@ def _raster_triangle(
         for i in range(i0, i1 + 1):
             if iz > inv_depth[j, i]:
                 inv_depth[j, i] = iz
-                ids[j, i] = tri_id
+                if write_ids:
+                    ids[j, i] = tri_id
             iz += cz_step
 
 
@@ -117,6 +118,7 @@ def render_depth(
     inv_depth: np.ndarray,
     ids: np.ndarray,
     id_offset: int,
+    write_ids: bool = True,
 ) -> None:
     """Rasterise ``tris[ranges]`` into ``inv_depth`` (1 / z in the optical frame, 0 = nothing).
 
@@ -167,7 +169,7 @@ def render_depth(
             if nin == 3:
                 _raster_triangle(
                     cam[0, 0], cam[0, 1], cam[0, 2], cam[1, 0], cam[1, 1], cam[1, 2],
-                    cam[2, 0], cam[2, 1], cam[2, 2], fx, fy, cx, cy, inv_depth, ids, id_offset + t,
+                    cam[2, 0], cam[2, 1], cam[2, 2], fx, fy, cx, cy, inv_depth, ids, id_offset + t, write_ids,
                 )
                 continue
             # clip against z = near (Sutherland-Hodgman, one plane): up to 4 vertices
@@ -190,7 +192,7 @@ def render_depth(
             for k in range(1, n - 1):
                 _raster_triangle(
                     vx[0], vy[0], vz[0], vx[k], vy[k], vz[k], vx[k + 1], vy[k + 1], vz[k + 1],
-                    fx, fy, cx, cy, inv_depth, ids, id_offset + t,
+                    fx, fy, cx, cy, inv_depth, ids, id_offset + t, write_ids,
                 )
 
 
@@ -289,6 +291,39 @@ def cast_plane(
                 ts = (px * s - py * c) / den
                 if rr > 0.0 and -1e-9 <= ts <= 1.0 + 1e-9 and rr < out[idx]:
                     out[idx] = rr
+
+
+@numba.njit(cache=True, fastmath=True)
+def finish_depth(
+    inv_depth: np.ndarray,
+    normal: np.ndarray,
+    uniform: np.ndarray,
+    sigma_a: float,
+    sigma_b: float,
+    quantum: float,
+    dropout: float,
+    range_min: float,
+    range_max: float,
+) -> np.ndarray:
+    """Inverse depth -> float32 metres with structured-light noise, quantisation, dropouts and
+    the valid range (nan outside), in one pass. ``normal`` / ``uniform`` hold one sample per pixel."""
+    h, w = inv_depth.shape
+    out = np.empty((h, w), dtype=np.float32)
+    k = 0
+    for j in range(h):
+        for i in range(w):
+            iz = inv_depth[j, i]
+            value = np.nan
+            if iz > 0.0 and uniform[k] >= dropout:
+                z = 1.0 / iz
+                z += normal[k] * (sigma_a + sigma_b * (z - 0.4) * (z - 0.4))
+                if quantum > 0.0:
+                    z = math.floor(z / quantum + 0.5) * quantum
+                if range_min <= z <= range_max:
+                    value = z
+            out[j, i] = value
+            k += 1
+    return out
 
 
 def empty_depth(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:

@@ -70,12 +70,8 @@ def header(stamp: float, frame_id: str) -> Any:
 
 
 def _quaternion(roll: float, pitch: float, yaw: float) -> Any:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return T["geometry_msgs/msg/Quaternion"](
-        x=sr * cp * cy - cr * sp * sy, y=cr * sp * cy + sr * cp * sy, z=cr * cp * sy - sr * sp * cy, w=cr * cp * cy + sr * sp * sy
-    )
+    x, y, z, w = _quat_tuple(roll, pitch, yaw)
+    return T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
 
 
 def _vec3(v: tuple[float, float, float]) -> Any:
@@ -92,13 +88,17 @@ def _image(stamp: float, frame_id: str, data: np.ndarray, encoding: str) -> Any:
     )
 
 
-def _cdr_prefix(stamp: float, frame_id: str) -> bytes:
-    """CDR (little endian) of the encapsulation header and a std_msgs/Header, padded to 8 bytes."""
+def _cdr_header(stamp: float, frame_id: str) -> bytes:
+    """CDR (little endian) payload of a std_msgs/Header, unpadded (starts at payload offset 0)."""
     ns = round(stamp * 1e9)
     name = frame_id.encode() + b"\x00"
-    body = struct.pack("<iII", ns // 1_000_000_000, ns % 1_000_000_000, len(name)) + name
-    body += b"\x00" * (-len(body) % 8)
-    return b"\x00\x01\x00\x00" + body
+    return struct.pack("<iII", ns // 1_000_000_000, ns % 1_000_000_000, len(name)) + name
+
+
+def _cdr_prefix(stamp: float, frame_id: str) -> bytes:
+    """Encapsulation header + std_msgs/Header, padded so that a float64 can follow."""
+    body = _cdr_header(stamp, frame_id)
+    return b"\x00\x01\x00\x00" + body + b"\x00" * (-len(body) % 8)
 
 
 _IMU_TAIL = struct.Struct("<37d")
@@ -114,6 +114,41 @@ def imu_cdr(sample: ImuSample) -> bytes:
     return _cdr_prefix(sample.header.stamp, sample.header.frame_id) + _IMU_TAIL.pack(
         *_UNKNOWN_ORIENTATION, *sample.angular_velocity, *_ZERO9, *sample.linear_acceleration, *_ZERO9
     )
+
+
+_POSE = struct.Struct("<7d")
+_ODOM_TAIL = struct.Struct("<85d")
+_ZERO36 = (0.0,) * 36
+
+
+def _cdr_string(text: str, offset: int) -> bytes:
+    """A CDR string at payload offset ``offset`` (4-aligned), padded so the next double is 8-aligned."""
+    name = text.encode() + b"\x00"
+    body = struct.pack("<I", len(name)) + name
+    return body + b"\x00" * (-(offset + len(body)) % 8)
+
+
+def pose_stamped_cdr(stamp: float, frame_id: str, x: float, y: float, z: float, q: tuple[float, float, float, float]) -> bytes:
+    """geometry_msgs/msg/PoseStamped in CDR, byte-identical to ``TYPESTORE.serialize_cdr`` (tested)."""
+    return _cdr_prefix(stamp, frame_id) + _POSE.pack(x, y, z, *q)
+
+
+def odometry_cdr(m: WheelOdometry, child_frame_id: str = "base_link") -> bytes:
+    """nav_msgs/msg/Odometry in CDR (zero covariances), byte-identical to ``TYPESTORE.serialize_cdr``."""
+    head = _cdr_header(m.header.stamp, m.header.frame_id)
+    head += b"\x00" * (-len(head) % 4)
+    prefix = b"\x00\x01\x00\x00" + head
+    child = _cdr_string(child_frame_id, len(head))
+    q = _quat_tuple(0.0, 0.0, m.pose.yaw)
+    return prefix + child + _ODOM_TAIL.pack(m.pose.x, m.pose.y, 0.0, *q, *_ZERO36, m.linear, 0.0, 0.0, 0.0, 0.0,
+                                             m.angular, *_ZERO36)
+
+
+def _quat_tuple(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
 
 
 class BagRecorder:
@@ -187,6 +222,14 @@ class BagRecorder:
             )
             self._write("/imu", "sensor_msgs/msg/Imu", m.header.stamp, msg)
         elif isinstance(message, WheelOdometry):
+            self._write_raw("/odom", "nav_msgs/msg/Odometry", message.header.stamp, odometry_cdr(message))
+        elif isinstance(message, PoseStamped) and message.header.frame_id == "ground_truth":
+            m = message
+            att = m.attitude
+            q = _quat_tuple(att.roll, att.pitch, att.yaw) if att is not None else _quat_tuple(0.0, 0.0, m.pose.yaw)
+            cdr = pose_stamped_cdr(m.header.stamp, "world", m.pose.x, m.pose.y, m.z, q)
+            self._write_raw("/ground_truth/pose", "geometry_msgs/msg/PoseStamped", m.header.stamp, cdr)
+        elif isinstance(message, WheelOdometry):  # pragma: no cover - the generic path, kept as the reference
             m = message
             pose = T["geometry_msgs/msg/PoseWithCovariance"](
                 pose=T["geometry_msgs/msg/Pose"](

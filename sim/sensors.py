@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from trenchbot.core.messages import Attitude, CameraIntrinsics, FloatArray, Transform3D
-from trenchbot.sim.raycast import cast_plane, empty_depth, render_depth, to_depth
+from trenchbot.sim.raycast import cast_plane, render_depth, to_depth
 from trenchbot.sim.scene import Scene
 
 #: optical frame axes (z forward, x right, y down) expressed in a camera body frame (x forward, y left, z up)
@@ -74,6 +74,36 @@ def scan_ranges(
     return out
 
 
+def inverse_depth(
+    scene: Scene,
+    pose: BodyPose,
+    mount: Transform3D,
+    intrinsics: CameraIntrinsics,
+    t: float,
+    *,
+    near: float = 0.05,
+    far: float = 10.0,
+) -> np.ndarray:
+    """1 / z of each pixel (0 = nothing within ``far``): the raw z-buffer, for the fake camera."""
+    pos, rot_body = pose.sensor(mount)
+    rot_optical = rot_body @ OPTICAL_IN_BODY
+    world_to_optical = np.ascontiguousarray(rot_optical.T)
+    inv = np.zeros((intrinsics.height, intrinsics.width))
+    ids = _NO_IDS
+    ranges = scene.chunks_near(pos, far + 0.5, rot_optical[:, 2])
+    k = intrinsics
+    render_depth(scene.triangles, ranges, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, 0, False)
+    dyn = scene.moving_triangles(t)
+    if dyn.shape[0]:
+        full = np.array([[0, dyn.shape[0]]], dtype=np.int64)
+        render_depth(dyn, full, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, 0, False)
+    inv[inv < 1.0 / far] = 0.0
+    return inv
+
+
+_NO_IDS = np.zeros((1, 1), dtype=np.int64)
+
+
 def depth_image(
     scene: Scene,
     pose: BodyPose,
@@ -89,15 +119,16 @@ def depth_image(
     pos, rot_body = pose.sensor(mount)
     rot_optical = rot_body @ OPTICAL_IN_BODY  # columns: optical axes in the world
     world_to_optical = np.ascontiguousarray(rot_optical.T)
-    inv, ids = empty_depth(intrinsics.height, intrinsics.width)
+    inv = np.zeros((intrinsics.height, intrinsics.width))
+    ids = np.full(inv.shape, -1, dtype=np.int64) if with_ids else _NO_IDS
     forward = rot_optical[:, 2]
     ranges = scene.chunks_near(pos, far + 0.5, forward)
     k = intrinsics
-    render_depth(scene.triangles, ranges, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, 0)
+    render_depth(scene.triangles, ranges, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, 0, with_ids)
     dyn = scene.moving_triangles(t)
     if dyn.shape[0]:
         full = np.array([[0, dyn.shape[0]]], dtype=np.int64)
-        render_depth(dyn, full, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, -10**9)
+        render_depth(dyn, full, world_to_optical, pos, k.fx, k.fy, k.cx, k.cy, near, far, inv, ids, -10**9, with_ids)
     depth = to_depth(inv)
     depth[depth > far] = np.inf
     return depth, (ids if with_ids else None), pos, rot_optical

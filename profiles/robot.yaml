@@ -4,7 +4,8 @@ clock: wall
 devices:
   lidar:
     type: rplidar
-    params: {port: /dev/ttyUSB0, baudrate: 115200, mode: standard, reconnect_timeout_s: 10.0}
+    # frame: laser - scan-fusion moves the scans into base_link with the same robot.sensors.lidar mount
+    params: {port: /dev/ttyUSB0, baudrate: 115200, mode: standard, reconnect_timeout_s: 10.0, frame: laser}
   imu:
     type: mpu6050
     params: {bus: 1, address: 0x68, rate_hz: 200.0, gyro_range_dps: 500, accel_range_g: 4, read_mode: fifo}

@@ -40,3 +40,4 @@ def test_the_robot_pipeline_runs_on_the_real_drivers_against_the_fakes(tmp_path)
     assert counts["imu"] > 150  # ~200 Hz for 2 s (a starved FIFO overflows and is reset, as on the chip)
     assert counts["lidar"] >= 10  # ~10 revolutions per second
     assert counts["chassis"] >= 50 and counts["depth"] >= 20 and counts["env"] >= 7
+    assert counts["pseudo-laser"] >= 20 and counts["fusion"] >= 10  # depth -> pseudo-laser, fused with each scan

@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from trenchbot.core.clock import WallClock
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import DeviceError, DeviceNotFound, DeviceTimeout
 from trenchbot.core.kinds import Actuator, Device
@@ -279,3 +282,39 @@ def test_actuator_stop_works_from_every_state(pair: Pair, fakes: list[Any]) -> N
     device.stop()  # port gone
     device.close()
     device.stop()  # closed
+
+
+fault_rates = st.tuples(
+    st.sampled_from([0.0, 0.001, 0.01, 0.05]),  # corrupt_rate per byte
+    st.sampled_from([0.0, 0.1, 0.5]),  # garbage_rate
+    st.sampled_from([0.0, 0.1, 0.5]),  # bad_checksum_rate
+    st.sampled_from([0.0, 0.1, 0.3]),  # truncate_rate
+)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("pair", [p for p in FAKES if p.values[0].serial_fake])
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(rates=fault_rates)
+def test_random_faults_give_data_or_a_device_error_never_anything_else(
+    pair: Pair, rates: tuple[float, float, float, float]
+) -> None:
+    started: list[Any] = []
+    device, fake = pair.build(started, RuntimeContext(clock=WallClock()))
+    f = fake.faults
+    f.corrupt_rate, f.garbage_rate, f.bad_checksum_rate, f.truncate_rate = rates
+    t0 = time.monotonic()
+    try:
+        device.setup()
+        got: list[Any] = []
+        while len(got) < 2 and time.monotonic() - t0 < 1.5:
+            got += device.read(float("inf"))
+            time.sleep(0.02)
+        assert all(isinstance(m, pair.types) for m in got)
+    except DeviceError:
+        pass  # a typed error (timeout, protocol, disconnected) is an allowed outcome
+    finally:
+        device.close()
+        for started_fake in started:
+            started_fake.stop()
+    assert time.monotonic() - t0 < 10.0

@@ -1,12 +1,15 @@
 extends: bench
 description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end.
+devices:
+  env: {enabled: false}
+  ir: {enabled: false}
 perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
   scan-fusion: {type: scan-fusion}
 planner:
   type: forward-astar
-  params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.25}
+  params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}
 controllers:
   tracker: {type: pid-tracker}
   dwa: {type: dwa}

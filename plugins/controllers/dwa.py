@@ -26,9 +26,11 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numba
 import numpy as np
 from pydantic import Field, model_validator
 from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 from trenchbot.core.errors import ControllerError, NoValidTrajectory
 from trenchbot.core.kinds import ControlInput, Controller
 from trenchbot.core.messages import FloatArray, VelocityCommand
@@ -89,6 +91,32 @@ def rollout(x: float, y: float, yaw: float, v: FloatArray, w: FloatArray, times:
     return np.stack((xs, ys, theta), axis=-1)
 
 
+@numba.njit(cache=True, fastmath=True)
+def _outline_clearance(
+    traj: FloatArray, outline: FloatArray, field: FloatArray, x0: float, y0: float, res: float, cap: float
+) -> FloatArray:  # pragma: no cover - compiled
+    """Smallest field value under the body outline at every rollout step: (S, n)."""
+    n_s, n_t = traj.shape[0], traj.shape[1]
+    cells = field.shape[0]
+    out = np.empty((n_s, n_t))
+    for i in range(n_s):
+        for j in range(n_t):
+            x, y, yaw = traj[i, j, 0], traj[i, j, 1], traj[i, j, 2]
+            c, s = math.cos(yaw), math.sin(yaw)
+            best = cap
+            for k in range(outline.shape[0]):
+                px = x + c * outline[k, 0] - s * outline[k, 1]
+                py = y + s * outline[k, 0] + c * outline[k, 1]
+                col = int(math.floor((px - x0) / res))  # noqa: RUF046 - numba
+                row = int(math.floor((py - y0) / res))  # noqa: RUF046 - numba
+                if 0 <= col < cells and 0 <= row < cells:
+                    value = field[row, col]
+                    if value < best:
+                        best = value
+            out[i, j] = best
+    return out
+
+
 class DistanceField:
     """Euclidean distance to the nearest obstacle point on a small grid around the robot.
 
@@ -121,7 +149,13 @@ class DistanceField:
             self.field = distance_transform_edt(~occupied) * resolution - point_radius
         else:
             self.field = np.full((self.cells, self.cells), cap)
-        self.field = np.minimum(self.field, cap)
+        self.field = np.ascontiguousarray(np.minimum(self.field, cap), dtype=np.float64)
+
+    def along(self, traj: FloatArray, outline: FloatArray) -> FloatArray:
+        """Clearance of the body outline at every pose of (S, n, 3) rollouts: (S, n)."""
+        return _outline_clearance(
+            np.ascontiguousarray(traj), outline, self.field, self.x0, self.y0, self.resolution, self.cap
+        )
 
     def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
         col = np.floor((x - self.x0) / self.resolution).astype(np.int64)
@@ -147,7 +181,7 @@ class DwaController(Controller):
         max_angular: float | None = Field(None, gt=0, description="rad/s; default the robot's max angular speed")
         min_linear: float = Field(0.0, description="m/s; 0 forbids reversing")
         footprint_spacing: float = Field(0.06, gt=0, description="spacing of the outline points checked, m")
-        safety_margin: float = Field(0.03, ge=0, description="clearance below this counts as a collision, m")
+        safety_margin: float = Field(0.02, ge=0, description="clearance below this counts as a collision, m")
         clearance_cap: float = Field(0.4, gt=0, description="clearance beyond this costs nothing, m")
         reaction_time: float = Field(0.3, ge=0, description="added to the stopping time for admissibility, s")
         obstacle_range: float = Field(3.0, gt=0, description="obstacles farther than this are ignored, m")
@@ -163,7 +197,7 @@ class DwaController(Controller):
         goal_tolerance: float = Field(0.1, gt=0, description="closer than this to the local goal: stop, m")
         field_resolution: float = Field(0.025, gt=0, description="cell size of the distance field, m")
         point_radius: float = Field(
-            0.03, ge=0, description="each obstacle point is a disc this big (closes the gaps between grid cells), m"
+            0.025, ge=0, description="each obstacle point is a disc this big (closes the gaps between grid cells), m"
         )
 
         @model_validator(mode="after")
@@ -252,6 +286,7 @@ class DwaController(Controller):
         key = id(inputs.path)
         if self._cursor is None or key != self._path_key:
             self._cursor = PathCursor(densify(inputs.path.points, 0.05))
+            self._path_tree = cKDTree(densify(inputs.path.points, 0.02))
             self._path_key = key
         return self._cursor
 
@@ -281,13 +316,9 @@ class DwaController(Controller):
             field = DistanceField(
                 obstacles, (pose.x, pose.y), half, c.field_resolution, cap, point_radius=c.point_radius
             )
-            cos, sin = np.cos(traj[..., 2])[..., None], np.sin(traj[..., 2])[..., None]
-            bx, by = self.outline[:, 0], self.outline[:, 1]
-            px = traj[..., 0][..., None] + cos * bx - sin * by
-            py = traj[..., 1][..., None] + sin * bx + cos * by
-            step_clear = field(px, py).min(axis=2)
-            c0, s0 = math.cos(pose.yaw), math.sin(pose.yaw)
-            start_clear = float(field(pose.x + c0 * bx - s0 * by, pose.y + s0 * bx + c0 * by).min())
+            step_clear = np.minimum(field.along(traj, self.outline), cap)
+            start = np.array([[[pose.x, pose.y, pose.yaw]]])
+            start_clear = float(min(field.along(start, self.outline)[0, 0], cap))
         else:
             step_clear = np.full((n_s, n_t), cap)
             start_clear = cap
@@ -299,9 +330,9 @@ class DwaController(Controller):
         t_collision = np.where(first < n_t, self.times[np.minimum(first, n_t - 1)], np.inf)
         if escape:
             # already inside the margin: allow standing still and motions that take the body away
-            final_clear = step_clear[:, -1]
-            leaving = (min_clear >= start_clear - 1e-3) & (final_clear > start_clear + 1e-3)
-            admissible = leaving | ((v == 0.0) & (w == 0.0))
+            # (within half a field cell: sliding along an obstacle keeps the clearance, up to quantisation)
+            tol = c.field_resolution / 2
+            admissible = (min_clear >= start_clear - tol) | ((v == 0.0) & (w == 0.0))
         else:
             t_stop = (
                 np.maximum(np.abs(v) / self.limits.linear_accel, np.abs(w) / self.limits.angular_accel)
@@ -318,7 +349,7 @@ class DwaController(Controller):
         end = traj[:, -1, :]
         to_carrot = np.arctan2(carrot[1] - end[:, 1], carrot[0] - end[:, 0])
         heading = np.abs((to_carrot - end[:, 2] + math.pi) % (2 * math.pi) - math.pi) / math.pi
-        path_dist = cursor.distance_to(end[:, :2]) / c.path_scale
+        path_dist = self._path_tree.query(end[:, :2])[0] / c.path_scale
         d_now = math.hypot(carrot[0] - pose.x, carrot[1] - pose.y)
         d_end = np.hypot(carrot[0] - end[:, 0], carrot[1] - end[:, 1])
         progress = np.clip((d_end - d_now) / reach, -1.0, 1.0)

@@ -1,0 +1,409 @@
+"""The paper's Table 2 in simulation: traditional vs proposed fusion in 10, 20 and 30 m channels.
+
+``trenchbot eval table2 [--repeats 5] [--pairs 5] [--workers N] --out DIR``
+
+For every channel length (the built-in ``straight-10/20/30`` worlds) there are ``pairs``
+start/goal pairs and, for each pair, one dynamic obstacle (seeded): a worker who walks towards
+the robot and stops on one side of the channel for the rest of the run, or a box that crosses
+the channel once shortly before the robot gets there and stays by the far wall. Both appear on
+the global path only after it was planned. Every (channel, pair, repeat) runs once per fusion
+policy with the same world, start, goal and seed (the repeat changes the seed: sensor noise,
+slip); runs go to a process pool with one worker per core.
+
+Each run is the ``bench-nav`` profile with the case's world, a prior map exported from it
+(``trenchbot world map``: what the robot would have mapped before), the start as the SLAM
+origin, and the goal. The figures are the ground-truth ones of the ``nav-monitor`` observer.
+
+Outputs: ``results.csv`` (one row per run), ``table2.md`` (means per channel and policy beside the
+paper's figures, and the overall reductions beside its 17.8 % and 6.5 %), ``cases/`` (worlds and maps).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from trenchbot.core.errors import ConfigError
+
+CHANNELS = (10, 20, 30)
+FUSIONS = ("traditional", "proposed")
+PAPER = {
+    "traditional": {"time_s": (79.4, 164.3, 240.7), "path_length_m": (12.2, 24.6, 35.7)},
+    "proposed": {"time_s": (61.2, 131.6, 197.8), "path_length_m": (11.4, 21.8, 32.7)},
+}
+PAPER_REDUCTION = {"time_s": 17.8, "path_length_m": 6.5}
+COLUMNS = (
+    "channel_m", "pair", "repeat", "fusion", "success", "time_s", "path_length_m", "collisions",
+    "min_clearance_m", "tracking_error_m", "tracking_error_max_m", "local_planner_calls", "replans",
+    "status", "wall_s", "error",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Case:
+    """One run of the experiment."""
+
+    channel_m: int
+    pair: int
+    repeat: int
+    fusion: str
+    seed: int
+    start: tuple[float, float]  # (at, offset) in the channel, m
+    goal: tuple[float, float]
+    obstacle: dict[str, Any] = field(default_factory=dict)
+    duration_s: float = 0.0
+    profile: str = "bench-nav"
+    overrides: tuple[str, ...] = ()
+
+
+def make_cases(
+    *,
+    pairs: int = 5,
+    repeats: int = 5,
+    channels: Sequence[int] = CHANNELS,
+    fusions: Sequence[str] = FUSIONS,
+    seed: int = 0,
+    profile: str = "bench-nav",
+    overrides: Sequence[str] = (),
+) -> list[Case]:
+    """The experiment's runs: channels x pairs x repeats x fusions (same pair -> same world for both)."""
+    if pairs < 1 or repeats < 1:
+        raise ConfigError(f"pairs and repeats must be at least 1 (got {pairs}, {repeats})")
+    for fusion in fusions:
+        if fusion not in FUSIONS:
+            raise ConfigError(f"unknown fusion policy {fusion!r} (known: {', '.join(FUSIONS)})", key_path="fusion")
+    cases = []
+    for length in channels:
+        if length not in CHANNELS:
+            raise ConfigError(f"no built-in channel of {length} m (known: 10, 20, 30)", key_path="channels")
+        for pair in range(pairs):
+            rng = np.random.default_rng([seed, length, pair])
+            start = (round(float(rng.uniform(0.6, 1.0)), 3), round(float(rng.uniform(-0.1, 0.1)), 3))
+            goal = (round(float(length - rng.uniform(0.6, 1.0)), 3), round(float(rng.uniform(-0.1, 0.1)), 3))
+            obstacle = _obstacle(rng, pair, start[0], goal[0])
+            duration = 3.0 * (goal[0] - start[0]) / 0.2 + 60.0
+            for repeat in range(repeats):
+                run_seed = int(seed * 100_000 + length * 1000 + pair * 10 + repeat)
+                for fusion in fusions:
+                    cases.append(Case(length, pair, repeat, fusion, run_seed, start, goal, obstacle, duration,
+                                      profile, tuple(overrides)))
+    return cases
+
+
+def _obstacle(rng: np.random.Generator, pair: int, start_at: float, goal_at: float) -> dict[str, Any]:
+    """A dynamic obstacle for one start/goal pair, placed in the middle 30-70 % of the run."""
+    at = round(float(start_at + (goal_at - start_at) * rng.uniform(0.3, 0.7)), 2)
+    side = 1.0 if rng.random() < 0.5 else -1.0
+    if pair % 2 == 0:  # a worker walks towards the robot and stays
+        walk = float(rng.uniform(1.5, 3.0))
+        return {
+            "type": "cylinder", "motion": "stop", "at": round(min(at + walk, goal_at - 0.3), 2),
+            "stop_at": at, "speed": -0.3, "offset": round(side * 0.33, 2), "radius": 0.15,
+            "stop_duration": 10_000.0, "start_time": 0.0,
+        }
+    # a box crosses once, about when the robot is 2 m away, then stays by the far wall
+    t_cross = max(0.0, (at - start_at - 2.0) / 0.2)
+    far = round(side * 0.33, 2)
+    return {
+        "type": "box", "motion": "keyframes", "size": [0.3, 0.3, 0.5], "at": at, "offset": -far,
+        "keyframes": [
+            {"t": 0.0, "at": at, "offset": -far},
+            {"t": round(t_cross, 2), "at": at, "offset": -far},
+            {"t": round(t_cross + 2.0 * abs(far) / 0.3, 2), "at": at, "offset": far},
+        ],
+    }
+
+
+# --------------------------------------------------------------------------- one run
+
+
+def prepare_case(case: Case, folder: Path) -> tuple[Path, Path, tuple[float, float, float], tuple[float, float]]:
+    """Write the case's world and prior map; returns (world, map, start pose, goal xy) in world coordinates."""
+    import yaml
+    from trenchbot.core.mapio import save_map
+    from trenchbot.sim.gtmap import ground_truth_grid
+    from trenchbot.sim.simulator import scene_for
+    from trenchbot.sim.world import load_world
+
+    folder.mkdir(parents=True, exist_ok=True)
+    base = load_world(f"straight-{case.channel_m}")
+    data = base.model_dump(mode="json")
+    data["name"] = f"table2-{case.channel_m}m-pair{case.pair}"
+    data["start"] = [case.start[0], case.start[1], 0.0]
+    data["dynamic_obstacles"] = [case.obstacle] if case.obstacle else []
+    world_path = folder / "world.yaml"
+    world_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    world = load_world(world_path)
+    scene = scene_for(world)
+    map_path = folder / "map.yaml"
+    if not map_path.is_file():
+        save_map(ground_truth_grid(scene), map_path)  # static obstacles only: the moving one is new
+    start = scene.start_pose()
+    goal = scene.main.to_world(*case.goal)
+    return world_path, map_path, start, (float(goal[0]), float(goal[1]))
+
+
+def run_case(case: Case, out: Path) -> dict[str, Any]:
+    """Run one case in this process; returns its results.csv row."""
+    from trenchbot.core.profile import load_profile
+    from trenchbot.core.runtime import Runtime
+
+    name = f"{case.channel_m}m-p{case.pair}-r{case.repeat}-{case.fusion}"
+    folder = out / "runs" / name
+    row: dict[str, Any] = {k: None for k in COLUMNS}
+    row.update(channel_m=case.channel_m, pair=case.pair, repeat=case.repeat, fusion=case.fusion)
+    wall = time.perf_counter()
+    try:
+        world, prior, start, goal = prepare_case(case, out / "cases" / f"{case.channel_m}m-p{case.pair}")
+        sets = [
+            f"seed={case.seed}",
+            f"fusion.type={case.fusion}",
+            f"fusion.params.goal=[{goal[0]}, {goal[1]}]",
+            f"fusion.params.initial_pose=[{start[0]}, {start[1]}, {start[2]}]",
+            f"fusion.params.map={prior}",
+            f"mission.duration_s={case.duration_s}",
+            *case.overrides,
+        ]
+        profile = load_profile(case.profile, sets, shortcuts={"world": str(world)})
+        runtime = Runtime(profile, output_dir=folder)
+
+        def stop_when_done(_elapsed: float, _total: float) -> None:
+            if getattr(runtime.fusion, "finished", False):
+                runtime.request_stop()
+
+        summary = runtime.run(progress=stop_when_done).as_dict()
+        for key in COLUMNS:
+            if key in summary and key not in ("channel_m", "pair", "repeat", "fusion"):
+                row[key] = summary[key]
+        row["status"] = summary.get("status")
+        row["error"] = summary.get("error")
+    except Exception as exc:  # one failed run must not stop the experiment; it is a row with its error
+        row["status"] = "error"
+        row["error"] = f"{type(exc).__name__}: {exc}"
+        row["success"] = False
+    row["wall_s"] = round(time.perf_counter() - wall, 2)
+    return row
+
+
+def _run_case_star(args: tuple[Case, Path]) -> dict[str, Any]:
+    return run_case(*args)
+
+
+def run_cases(
+    cases: Sequence[Case], out: Path, *, workers: int | None = None, on_row: Callable[[dict[str, Any]], None] | None = None
+) -> list[dict[str, Any]]:
+    """Run the cases on a process pool (``workers`` default: the machine's cores)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for case in cases:  # worlds and maps once, before the pool (two runs of a pair share them)
+        prepare_case(case, out / "cases" / f"{case.channel_m}m-p{case.pair}")
+    workers = workers or os.cpu_count() or 1
+    rows: list[dict[str, Any]] = []
+    if workers == 1:
+        for case in cases:
+            rows.append(run_case(case, out))
+            if on_row:
+                on_row(rows[-1])
+        return rows
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_run_case_star, (case, out)) for case in cases]
+        for future in as_completed(futures):
+            rows.append(future.result())
+            if on_row:
+                on_row(rows[-1])
+    rows.sort(key=lambda r: (r["channel_m"], r["pair"], r["repeat"], FUSIONS.index(r["fusion"])))
+    return rows
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def write_csv(rows: Iterable[dict[str, Any]], path: Path) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(COLUMNS))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: row.get(k) for k in COLUMNS})
+
+
+def _mean(values: list[float]) -> float:
+    good = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(good)) if good else math.nan
+
+
+def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Means per (channel, fusion) over successful runs, plus success and collision counts."""
+    table: dict[str, Any] = {}
+    for length in sorted({r["channel_m"] for r in rows}):
+        for fusion in FUSIONS:
+            sel = [r for r in rows if r["channel_m"] == length and r["fusion"] == fusion]
+            if not sel:
+                continue
+            ok = [r for r in sel if r.get("success") in (True, "True", "true", 1)]
+            table[f"{length}:{fusion}"] = {
+                "runs": len(sel),
+                "successes": len(ok),
+                "collisions": int(sum(int(r.get("collisions") or 0) for r in sel)),
+                "time_s": _mean([float(r["time_s"]) for r in ok if r.get("time_s") is not None]),
+                "path_length_m": _mean([float(r["path_length_m"]) for r in ok if r.get("path_length_m") is not None]),
+                "tracking_error_m": _mean(
+                    [float(r["tracking_error_m"]) for r in ok if r.get("tracking_error_m") is not None]
+                ),
+                "min_clearance_m": min(
+                    (float(r["min_clearance_m"]) for r in sel if r.get("min_clearance_m") is not None), default=math.nan
+                ),
+                "local_planner_calls": _mean([float(r.get("local_planner_calls") or 0) for r in sel]),
+            }
+    return table
+
+
+def reduction(table: dict[str, Any], metric: str) -> float:
+    """The proposed fusion's overall reduction of ``metric`` (sum over channels, as the paper's %)."""
+    lengths = sorted({int(k.split(":")[0]) for k in table})
+    trad = [table.get(f"{n}:traditional", {}).get(metric, math.nan) for n in lengths]
+    prop = [table.get(f"{n}:proposed", {}).get(metric, math.nan) for n in lengths]
+    if not lengths or any(not math.isfinite(v) for v in trad + prop):
+        return math.nan
+    return 100.0 * (1.0 - sum(prop) / sum(trad))
+
+
+def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: str = "") -> str:
+    lengths = sorted({int(k.split(":")[0]) for k in table})
+
+    def cell(n: int, fusion: str, metric: str, fmt: str = "{:.1f}") -> str:
+        value = table.get(f"{n}:{fusion}", {}).get(metric, math.nan)
+        return fmt.format(value) if isinstance(value, (int, float)) and math.isfinite(value) else "-"
+
+    def paper(n: int, fusion: str, metric: str) -> str:
+        i = CHANNELS.index(n)
+        return f"{PAPER[fusion][metric][i]:.1f}"
+
+    lines = [
+        f"# Table 2 in simulation ({pairs} start/goal pairs x {repeats} repeats per channel)",
+        "",
+        "Means over successful runs; paper figures (on site) in brackets.",
+        "",
+        "| channel (m) | fusion | runs | success | collisions | time (s) [paper] | path length (m) [paper] "
+        "| tracking error (m) | min clearance (m) | local planner calls |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in lengths:
+        for fusion in FUSIONS:
+            entry = table.get(f"{n}:{fusion}")
+            if entry is None:
+                continue
+            lines.append(
+                f"| {n} | {fusion} | {entry['runs']} | {entry['successes']} | {entry['collisions']} "
+                f"| {cell(n, fusion, 'time_s')} [{paper(n, fusion, 'time_s')}] "
+                f"| {cell(n, fusion, 'path_length_m', '{:.2f}')} [{paper(n, fusion, 'path_length_m')}] "
+                f"| {cell(n, fusion, 'tracking_error_m', '{:.3f}')} | {cell(n, fusion, 'min_clearance_m', '{:.3f}')} "
+                f"| {cell(n, fusion, 'local_planner_calls', '{:.1f}')} |"
+            )
+    t_red, l_red = reduction(table, "time_s"), reduction(table, "path_length_m")
+    lines += [
+        "",
+        "| reduction by the proposed fusion | simulation | paper |",
+        "|---|---|---|",
+        f"| time | {t_red:.1f} % | {PAPER_REDUCTION['time_s']} % |" if math.isfinite(t_red) else "| time | - | 17.8 % |",
+        f"| path length | {l_red:.1f} % | {PAPER_REDUCTION['path_length_m']} % |"
+        if math.isfinite(l_red)
+        else "| path length | - | 6.5 % |",
+    ]
+    verdicts = []
+    for n in lengths:
+        tr, pr = table.get(f"{n}:traditional"), table.get(f"{n}:proposed")
+        if tr and pr:
+            faster = pr["time_s"] <= tr["time_s"]
+            shorter = pr["path_length_m"] <= tr["path_length_m"]
+            verdicts.append(
+                f"- {n} m: proposed {'no slower' if faster else 'SLOWER'} "
+                f"({pr['time_s']:.1f} vs {tr['time_s']:.1f} s), {'no longer' if shorter else 'LONGER'} "
+                f"({pr['path_length_m']:.2f} vs {tr['path_length_m']:.2f} m); collisions "
+                f"{pr['collisions']} / {tr['collisions']}"
+            )
+    if verdicts:
+        lines += ["", *verdicts]
+    if machine:
+        lines += ["", f"Machine: {machine}."]
+    return "\n".join(lines) + "\n"
+
+
+def run_table2(
+    out: Path,
+    *,
+    pairs: int = 5,
+    repeats: int = 5,
+    channels: Sequence[int] = CHANNELS,
+    workers: int | None = None,
+    seed: int = 0,
+    profile: str = "bench-nav",
+    overrides: Sequence[str] = (),
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[list[dict[str, Any]], str]:
+    cases = make_cases(pairs=pairs, repeats=repeats, channels=channels, seed=seed, profile=profile, overrides=overrides)
+    rows = run_cases(cases, out, workers=workers, on_row=on_row)
+    write_csv(rows, out / "results.csv")
+    table = aggregate(rows)
+    text = format_table(table, pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores")
+    (out / "table2.md").write_text(text)
+    (out / "table2.json").write_text(json.dumps({"cases": [asdict(c) for c in cases], "table": table}, indent=2, default=str))
+    return rows, text
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def register_commands(app: Any) -> None:
+    import typer
+    from trenchbot.core.cli import subgroup
+
+    group = subgroup(app, "eval", "Experiments and benchmarks")
+
+    @group.command("table2")
+    def table2_cmd(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+        repeats: Annotated[int, typer.Option(help="Repeats of every start/goal pair.")] = 5,
+        pairs: Annotated[int, typer.Option(help="Start/goal pairs per channel.")] = 5,
+        channels: Annotated[str, typer.Option(help="Channel lengths, comma separated (of 10, 20, 30).")] = "10,20,30",
+        workers: Annotated[int | None, typer.Option(help="Parallel runs (default: one per core).")] = None,
+        seed: Annotated[int, typer.Option(help="Seed of the start/goal pairs and obstacles.")] = 0,
+        profile: Annotated[str, typer.Option(help="Navigation profile each run uses.")] = "bench-nav",
+        overrides: Annotated[
+            list[str] | None, typer.Option("--set", "-s", help="Profile override for every run (repeatable).")
+        ] = None,
+    ) -> None:
+        """The paper's Table 2 in simulation: traditional vs proposed fusion, 10/20/30 m channels, in parallel.
+
+        Writes results.csv (one row per run) and table2.md (means beside the paper's figures).
+        """
+        try:
+            lengths = [int(part) for part in channels.split(",") if part.strip()]
+        except ValueError:
+            raise ConfigError(f"--channels must be integers separated by commas, got {channels!r}") from None
+        done = [0]
+        total = len(lengths) * pairs * repeats * len(FUSIONS)
+
+        def progress(row: dict[str, Any]) -> None:
+            done[0] += 1
+            typer.echo(
+                f"[{done[0]}/{total}] {row['channel_m']} m pair {row['pair']} repeat {row['repeat']} "
+                f"{row['fusion']}: success={row['success']} time={row['time_s']} s length={row['path_length_m']} m "
+                f"collisions={row['collisions']} ({row['wall_s']} s wall){' ' + str(row['error']) if row['error'] else ''}",
+                err=True,
+            )
+
+        _, text = run_table2(
+            out, pairs=pairs, repeats=repeats, channels=lengths, workers=workers, seed=seed, profile=profile,
+            overrides=list(overrides or []), on_row=progress,
+        )
+        typer.echo(text)
+        typer.echo(f"wrote {out / 'results.csv'} and {out / 'table2.md'}")

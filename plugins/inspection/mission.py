@@ -99,6 +99,7 @@ class InspectionMission(FusionPolicy):
         speed: float | None = Field(None, gt=0, description="built-in follower speed; default robot cruise")
         lookahead_m: float = Field(0.6, gt=0)
         stop_distance_m: float = Field(0.3, gt=0, description="built-in follower: stop for obstacles this near")
+        centre_on_walls: bool = Field(True, description="built-in follower: steer by the trench walls in the scan")
 
     config: Config
 
@@ -451,21 +452,49 @@ class InspectionMission(FusionPolicy):
         robot = self.context.robot
         t, pose = inputs.stamp, inputs.pose
         direction = 1.0 if target >= self._chainage else -1.0
-        ahead = self._chainage + direction * min(c.lookahead_m, abs(target - self._chainage))
-        goal = self.route.point_at(ahead)
-        heading = math.atan2(goal[1] - pose.y, goal[0] - pose.x)
-        err = wrap_angle(heading - pose.yaw)
+        travel = self.route.heading_at(self._chainage) + (0.0 if direction > 0 else math.pi)
+        heading_err = wrap_angle(travel - pose.yaw)
         speed = c.speed or robot.cruise_speed
         remaining = abs(target - self._chainage)
         v = min(speed, max(0.05, 0.8 * remaining))
-        if abs(err) > 0.8:
-            return VelocityCommand(t, 0.0, math.copysign(min(robot.max_angular_speed, 0.6), err)), False
+        if abs(heading_err) > 1.2:  # facing the wrong way (the turn for the way back): turn on the spot
+            return VelocityCommand(t, 0.0, math.copysign(min(robot.max_angular_speed, 0.6), heading_err)), False
         blocked = self._blocked(inputs)
         if blocked:
             return VelocityCommand(t, 0.0, 0.0), True
+        walls = self._centre_line(inputs) if c.centre_on_walls else None
+        if walls is not None:
+            slope, offset = walls  # the trench centre line y = slope * x + offset, robot frame
+            err = math.atan2(slope * c.lookahead_m + offset, c.lookahead_m)
+        else:
+            goal = self.route.point_at(self._chainage + direction * c.lookahead_m)
+            err = wrap_angle(math.atan2(goal[1] - pose.y, goal[0] - pose.x) - pose.yaw)
         curvature = 2.0 * math.sin(err) / max(c.lookahead_m, 1e-6)
         w = max(-robot.max_angular_speed, min(robot.max_angular_speed, v * curvature))
         return VelocityCommand(t, v * math.cos(err), w), False
+
+    def _centre_line(self, inputs: ControlInput) -> tuple[float, float] | None:
+        """The trench centre line (slope, offset) in the robot frame from walls on both sides of the scan."""
+        scan = inputs.scan
+        if scan is None:
+            return None
+        mount = self.context.robot.mount("lidar")
+        pts = scan.points()
+        if len(pts) < 20:
+            return None
+        x = pts[:, 0] + mount.x
+        y = pts[:, 1] + mount.y
+        near = (x > -0.5) & (x < 2.0)
+        fits = []
+        for side in (1.0, -1.0):
+            sel = near & (side * y > self.context.robot.width / 2 + 0.05) & (side * y < 1.5)
+            if np.count_nonzero(sel) < 8:
+                return None
+            fits.append(np.polyfit(x[sel], y[sel], 1))
+        (a1, b1), (a2, b2) = fits
+        if abs(a1 - a2) > 0.2:  # not two parallel walls (a junction, an opening): no centring
+            return None
+        return float((a1 + a2) / 2), float((b1 + b2) / 2)
 
     def _blocked(self, inputs: ControlInput) -> bool:
         scan = inputs.scan

@@ -31,11 +31,14 @@ from pydantic import Field
 from trenchbot.core.kinds import Observer, RunInfo, Slam
 from trenchbot.core.messages import (
     GAS_UNITS,
+    CameraIntrinsics,
     DepthImage,
+    FusedScan,
     GasReading,
     GasSpecies,
     HumidityReading,
     Image,
+    LaserScan,
     Message,
     Pose2D,
     PoseStamped,
@@ -52,6 +55,7 @@ from trenchbot.plugins.inspection.alarms import (
     summary_alarms,
 )
 from trenchbot.plugins.inspection.assessment import GradingConfig, Reading, grade_segments
+from trenchbot.plugins.inspection.hotspot import locate_hot_spot, locate_with_depth
 from trenchbot.plugins.inspection.record import RECORD_DIR, RecordWriter
 from trenchbot.plugins.inspection.route import Route
 
@@ -123,6 +127,17 @@ class InspectionMonitor(Observer):
         ir_frames: list[str] = Field(default_factory=lambda: ["ir", "thermal", "camera_ir", "ir_optical"])
         hd_frames: list[str] = Field(default_factory=lambda: ["hd", "camera_hd", "rgb", "hd_optical"])
         capture_on_alarm: bool = True
+        ir_hfov_deg: float = Field(57.0, gt=0, lt=180, description="thermal camera field of view (hot-spot placing)")
+        ir_vfov_deg: float = Field(44.0, gt=0, lt=180)
+        ir_mount: str = Field("ir", description="robot.sensors entry of the thermal camera")
+        trench_half_width: float | None = Field(0.6, gt=0, description="wall model when no scan point matches")
+        locate_hot_spots: bool = Field(True, description="place IR hot spots where they are, not at the robot")
+        locate_min_delta_k: float = Field(5.0, ge=0, description="place only spots this much above ambient")
+        depth_max_age_s: float = Field(0.6, ge=0, description="use a depth frame this recent to place hot spots")
+        ir_alarm_range_m: float = Field(3.0, gt=0, description="alarm on a placed hot spot only within this range")
+        ir_min_fixes: int = Field(2, ge=1, description="fixes within range before a hot spot is placed")
+        ir_fix_window_s: float = Field(3.0, gt=0, description="a hot spot's place: median of the fixes this recent")
+        ir_peak_hold_s: float = Field(2.0, ge=0, description="IR maximum = peak over this window (far spots flicker)")
         report: bool = Field(True, description="write OUTPUT_DIR/report.html at the end of the run")
 
     config: Config
@@ -161,6 +176,10 @@ class InspectionMonitor(Observer):
         self.info: RunInfo | None = None
         self.output_dir: Path | None = None
         self._t = 0.0
+        self._scan: LaserScan | None = None
+        self.hot_spot_fixes = 0
+        self._ir_window: collections.deque[tuple[float, float]] = collections.deque()
+        self._fixes: collections.deque[tuple[float, float, float, float]] = collections.deque()
 
     def on_close(self) -> None:
         writer = getattr(self, "writer", None)
@@ -279,6 +298,11 @@ class InspectionMonitor(Observer):
             self._tick(message.header.stamp)
         elif isinstance(message, PoseStamped) and message.header.frame_id == "map":
             self._pose = message.pose
+        elif isinstance(message, LaserScan):
+            if message.header.frame_id in ("laser", "base_link"):
+                self._scan = message
+        elif isinstance(message, FusedScan):
+            self._scan = message.scan
         elif isinstance(message, GasReading):
             quantity = GAS_QUANTITY[message.species]
             value = _to_standard_unit(message)
@@ -320,16 +344,25 @@ class InspectionMonitor(Observer):
         if grid.data.size:
             self.writer.save_map(grid)
 
-    def _reading(self, quantity: Quantity, value: float, t: float, source: str) -> None:
+    def _reading(
+        self, quantity: Quantity, value: float, t: float, source: str, at: tuple[float, float] | None = None,
+        alarm: bool = True, **extra: Any,
+    ) -> None:
+        """One reading, placed at the robot (or at ``at``, map x, y, for a located hot spot)."""
         self._tick(t)
         x, y, ch = self._place()
+        if at is not None and self.route is not None:
+            extra.update(robot_chainage_m=ch)
+            x, y, ch = at[0], at[1], self.route.chainage(*at)
         self.latest[quantity.value] = (t, value)
-        if ch is not None and math.isfinite(value):
+        if ch is not None and math.isfinite(value) and alarm:
             self.readings.append(Reading(quantity.value, float(value), ch))
         self._emit(
             "reading", t, quantity=quantity.value, value=value, x=x, y=y, chainage_m=ch, source=source,
-            state=self.mission_state,
+            state=self.mission_state, **extra,
         )
+        if not alarm:
+            return
         for event in self.engine.update(quantity, value, t, chainage_m=ch, x=x, y=y):
             self.events.append(event)
             self._pending.append(event)
@@ -353,14 +386,65 @@ class InspectionMonitor(Observer):
             finite = celsius[np.isfinite(celsius)]
             if finite.size == 0:
                 return
-            t_max = float(finite.max())
+            frame_max = float(finite.max())
+            self._ir_window.append((t, frame_max))
+            while self._ir_window and self._ir_window[0][0] < t - self.config.ir_peak_hold_s - 1e-9:
+                self._ir_window.popleft()
+            t_max = max(v for _, v in self._ir_window)
             air = self.latest.get(Quantity.TEMPERATURE.value)
             ambient = air[1] if air is not None and t - air[0] < 30.0 else float(np.median(finite))
             self._reading(Quantity.IR_MAX, t_max, t, source)
-            self._reading(Quantity.IR_HOTSPOT, t_max - ambient, t, source)
+            locate = self.config.locate_hot_spots and frame_max - ambient >= self.config.locate_min_delta_k
+            fix = self._locate(celsius) if locate else None
+            at, extra, alarm = None, {}, not locate  # a hot spot alarms once it is placed near enough
+            if fix is not None:
+                (fx, fy), how, rng = fix
+                self._fixes.append((t, fx, fy, rng))
+                while self._fixes and self._fixes[0][0] < t - self.config.ir_fix_window_s - 1e-9:
+                    self._fixes.popleft()
+                near = [(x, y) for _, x, y, r in self._fixes if r <= self.config.ir_alarm_range_m]
+                if len(near) >= self.config.ir_min_fixes:  # the median of recent near fixes: far ones are metres off
+                    at = (float(np.median([p[0] for p in near])), float(np.median([p[1] for p in near])))
+                    extra = {"located": how, "range_m": round(rng, 3), "fixes": len(near)}
+                    alarm = True
+                else:
+                    extra = {"located": how, "range_m": round(rng, 3), "far": True}
+                    alarm = False  # seen too far away to place: wait until it is nearer
+            self._reading(Quantity.IR_HOTSPOT, t_max - ambient, t, source, at=at, alarm=alarm, **extra)
             if self.config.ir_frame_every_s > 0 and t - self._last_ir_t >= self.config.ir_frame_every_s:
                 self._capture.setdefault("ir", "periodic")
         self._maybe_capture(kind, image)
+
+    def _locate(self, celsius: np.ndarray) -> tuple[tuple[float, float], str, float] | None:
+        """Map position of the hottest pixel (see :mod:`hotspot`), the method and its range, or None."""
+        pose = self.position()
+        if pose is None:
+            return None
+        filled = np.where(np.isfinite(celsius), celsius, -np.inf)
+        row, col = np.unravel_index(int(np.argmax(filled)), filled.shape)
+        h, w = celsius.shape
+        k = CameraIntrinsics.from_fov(w, h, self.config.ir_hfov_deg, self.config.ir_vfov_deg)
+        robot = self.context.robot
+        try:
+            camera = robot.mount(self.config.ir_mount).transform()
+            lidar = robot.mount("lidar").transform()
+        except Exception:
+            return None
+        fix = None
+        depth = self._latest_frames.get("depth")
+        if isinstance(depth, DepthImage) and abs(depth.header.stamp - self._t) <= self.config.depth_max_age_s:
+            try:
+                fix = locate_with_depth(float(row), float(col), k, camera, depth, robot.mount("depth").transform())
+            except Exception:
+                fix = None
+        if fix is None:
+            fix = locate_hot_spot(float(row), float(col), k, camera, scan=self._scan, lidar=lidar,
+                                  half_width=self.config.trench_half_width)
+        if fix is None:
+            return None
+        self.hot_spot_fixes += 1
+        p = pose.compose(Pose2D(fix.x, fix.y, 0.0))
+        return (p.x, p.y), fix.method, math.hypot(fix.x - camera.x, fix.y - camera.y)
 
     def _image_kind(self, image: Image) -> str | None:
         frame = image.header.frame_id

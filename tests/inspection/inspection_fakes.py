@@ -87,7 +87,7 @@ class FieldEnv(Device):
             self._next += 1.0 / self.config.rate_hz
         while self._next_ir <= until + 1e-12:
             img = np.full((12, 16), self.config.ambient_c + 1.0, dtype=np.float32)
-            img[5:7, 7:9] += self.hot_at(x)
+            img[3:5, 1:3] += self.hot_at(x)  # up and to the left: a spot on the left wall ~1.3 m ahead
             out.append(Image(Header(self._next_ir, "ir"), img, "32FC1"))
             rgb = np.zeros((12, 16, 3), dtype=np.uint8)
             rgb[..., 1] = 120

@@ -96,7 +96,10 @@ def run_log(
 
         summary = runtime.run(progress=on_progress)
     if summary.status == "error":
-        raise SlamError(f"run of {log} failed: {summary.error}")
+        error = summary.error or "unknown error"
+        if str(log) in error:  # the replay device refused the log: a bad-input error (exit status 2)
+            raise LogFormatError(error)
+        raise SlamError(f"run of {log} failed: {error}")
     device = runtime.instances["log"]
     engine_slam = runtime.slam
     assert engine_slam is not None

@@ -78,14 +78,14 @@ class EngineConfig(PluginConfig):
     recover_window_yaw_deg: float = Field(15.0, gt=0)
     max_correction_m: float = Field(1.0, gt=0, description="larger ICP corrections of the prediction = failure")
     # motion model (1 sigma)
-    odom_sigma_xy: float = Field(0.02, gt=0, description="m")
+    odom_sigma_xy: float = Field(0.05, gt=0, description="m")
     odom_sigma_xy_per_m: float = Field(0.1, ge=0)
-    odom_sigma_yaw: float = Field(math.radians(1.0), gt=0, description="rad")
+    odom_sigma_yaw: float = Field(0.05, gt=0, description="rad")
     odom_sigma_yaw_per_rad: float = Field(0.1, ge=0)
     odom_reject_sigmas: float = Field(4.0, gt=0, description="odometry factors this far from a good registration are dropped")
     registration_floor_xy: float = Field(0.01, gt=0, description="registration factor sigma floor (m)")
     registration_floor_yaw: float = Field(math.radians(0.3), gt=0)
-    registration_info_scale: float = Field(0.1, gt=0, description="ICP information is scaled by this")
+    registration_info_scale: float = Field(1.0, gt=0, description="ICP information is scaled by this")
     # loop closure
     loop_closure: bool = True
     loop_every: int = Field(2, ge=1, description="try a loop closure every n-th keyframe")

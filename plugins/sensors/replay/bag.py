@@ -350,6 +350,7 @@ def read_bag(
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS1_NOETIC)
+    typestore2 = get_typestore(Stores.ROS2_JAZZY)
     raws: list[RawMessage] | None = None
     available: dict[str, str] = {}
     reader_error = ""
@@ -361,7 +362,6 @@ def read_bag(
                 available[c.topic] = c.msgtype
             is_ros1 = reader.is2 is False if hasattr(reader, "is2") else path.is_file()
             raws = [RawMessage(c.topic, c.msgtype, ts, bytes(raw), bool(is_ros1)) for c, ts, raw in reader.messages()]
-            ros2_deserialize = reader.deserialize
     except Exception as exc:  # rosbags raises assorted errors (AssertionError included) on a damaged index
         reader_error = f"{type(exc).__name__}: {exc}".strip(": ")
         raws = None
@@ -373,15 +373,13 @@ def read_bag(
         available = {}
         for r in raws:
             available.setdefault(r.topic, r.msgtype)
-        ros2_deserialize = None
         if not raws:
             raise LogFormatError(f"{path}: damaged bag and no message could be recovered ({reader_error})")
 
     def deserialize(msg: RawMessage) -> Any:
         if msg.ros1:
             return typestore.deserialize_ros1(msg.raw, msg.msgtype)
-        assert ros2_deserialize is not None
-        return ros2_deserialize(msg.raw, msg.msgtype)
+        return typestore2.deserialize_cdr(msg.raw, msg.msgtype)
 
     gt_topic = ground_truth_topic if ground_truth_topic in available else None
     exclude = [gt_topic] if gt_topic else []

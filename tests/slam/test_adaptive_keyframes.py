@@ -1,0 +1,121 @@
+"""The adaptive keyframe logic (paper eqs. 10-11): tilt test, ATE_trans, K failures -> degraded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from trenchbot.core.context import RuntimeContext
+from trenchbot.core.messages import ImuSample, LaserScan, Pose2D, WheelOdometry
+from trenchbot.plugins.slam.adaptive import AdaptiveSlam, FixedKeyframeSlam
+from trenchbot.plugins.slam.kiss_icp_slam import KissIcpSlam
+
+from .synthetic import corridor_segments, drive, room_segments
+
+
+def _feed(slam, messages) -> None:
+    for m in messages:
+        if isinstance(m, LaserScan):
+            slam.add_scan(m)
+        elif isinstance(m, ImuSample):
+            slam.add_imu(m)
+        elif isinstance(m, WheelOdometry):
+            slam.add_odometry(m)
+
+
+def _make(cls, **params):
+    slam = cls(params, context=RuntimeContext())
+    slam.setup()
+    return slam
+
+
+def _path(n: int = 60, step: float = 0.05) -> list[Pose2D]:
+    return [Pose2D(1.0 + step * k, 0.2 * math.sin(0.05 * k), 0.1 * math.sin(0.04 * k)) for k in range(n)]
+
+
+def test_keyframes_follow_ate_trans_and_every_scan_gets_a_pose() -> None:
+    poses = _path()
+    slam = _make(AdaptiveSlam, loop_closure=False)
+    _feed(slam, [m for m in drive(poses, room_segments(), odom_scale=1.03) if not isinstance(m, ImuSample)])
+    slam.finish()
+    traj = slam.trajectory()
+    assert len(traj) == len(poses)
+    m = slam.metrics()
+    travelled = sum(poses[k].distance_to(poses[k + 1]) for k in range(len(poses) - 1))
+    # tau = 0.2 m: one keyframe per ~0.2 m of registered motion, plus the first
+    assert abs(m["keyframes"] - (1 + travelled / 0.2)) <= 3
+    est = np.array([[p.pose.x, p.pose.y] for p in traj])
+    truth = np.array([[p.x - poses[0].x, p.y - poses[0].y] for p in poses])
+    assert np.abs(est - truth).max() < 0.05  # odometry is 3 % long; registration fixes it
+    assert m["failures"] == 0 and not slam.degraded()
+    assert "no IMU in the data: the tilt (AAE) test is skipped" in " ".join(m["notes"])
+
+
+def test_tilted_scans_fail_the_tilt_test_and_k_failures_make_the_engine_degraded() -> None:
+    n = 70
+    poses = _path(n)
+    pitch = [0.0] * n
+    for k in range(20, 38):  # 18 tilted scans > K = 10
+        pitch[k] = math.radians(9.0)
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
+    degraded_seen = []
+    for m in drive(poses, room_segments(), pitch=pitch):
+        if isinstance(m, LaserScan):
+            slam.add_scan(m)
+            degraded_seen.append(slam.degraded())
+        elif isinstance(m, ImuSample):
+            slam.add_imu(m)
+        else:
+            slam.add_odometry(m)
+    m = slam.metrics()
+    assert m["tilt_test"] is True
+    assert m["tilt_failures"] == 18
+    assert m["degraded_spells"] == 1
+    assert m["degraded_scans"] == 18 - 10 + 1
+    assert degraded_seen[38 - 1] is True and degraded_seen[-1] is False  # re-anchored on the next level scan
+    slam.finish()
+    assert len(slam.trajectory()) == n
+
+
+def test_theta_off_and_fixed_keyframes_register_tilted_scans() -> None:
+    n = 40
+    poses = _path(n)
+    pitch = [math.radians(9.0) if 10 <= k < 20 else 0.0 for k in range(n)]
+    msgs = drive(poses, room_segments(), pitch=pitch)
+    for cls, params in ((AdaptiveSlam, {"theta_deg": None}), (FixedKeyframeSlam, {})):
+        slam = _make(cls, loop_closure=False, **params)
+        _feed(slam, msgs)
+        m = slam.metrics()
+        assert m["tilt_failures"] == 0
+        assert m["degraded_spells"] == 0
+
+
+def test_fixed_keyframes_are_spaced_by_odometry_travel() -> None:
+    poses = _path(61, step=0.05)  # 3 m
+    slam = _make(FixedKeyframeSlam, loop_closure=False, tau_m=0.5)
+    _feed(slam, drive(poses, room_segments()))
+    assert 6 <= slam.metrics()["keyframes"] <= 8
+
+
+@pytest.mark.parametrize("cls", [AdaptiveSlam, FixedKeyframeSlam, KissIcpSlam])
+def test_each_method_tracks_a_bracketed_corridor_with_an_odometry_prior(cls) -> None:
+    poses = [Pose2D(1.0 + 0.05 * k, 0.0, 0.0) for k in range(80)]
+    slam = _make(cls)
+    _feed(slam, drive(poses, corridor_segments(), odom_scale=1.05))
+    traj = slam.trajectory()
+    assert len(traj) == len(poses)
+    end = traj[-1].pose
+    assert abs(end.x - (poses[-1].x - poses[0].x)) < 0.1  # odometry alone would be 0.2 m long
+    assert slam.map().data.max() == 100
+
+
+def test_configs_construct_with_defaults_and_reject_unknown_keys() -> None:
+    from trenchbot.core.errors import ConfigError
+
+    for cls in (AdaptiveSlam, FixedKeyframeSlam, KissIcpSlam):
+        cls.Config()
+        with pytest.raises(ConfigError, match="unknown key"):
+            cls({"no_such_param": 1})
+    assert AdaptiveSlam.Config().theta_deg == 5.0 and AdaptiveSlam.Config().tau_m == 0.2
+    assert AdaptiveSlam.Config().k_failures == 10 and FixedKeyframeSlam.Config().policy == "fixed"

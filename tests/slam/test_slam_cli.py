@@ -43,7 +43,7 @@ def test_slam_command_writes_every_output_for_a_carmen_prefix(mit_prefix, tmp_pa
     assert main(["slam", str(log), "--relations", str(relations), "--out", str(out), "--quiet"]) == 0
     for name in ("trajectory.tum", "map.pgm", "map.yaml", "metrics.json", "profile.yaml"):
         assert (out / name).is_file(), name
-    stamps, poses = read_tum(out / "trajectory.tum")
+    stamps, _ = read_tum(out / "trajectory.tum")
     assert len(stamps) == PREFIX_SCANS  # a pose for every input scan, at its original stamp
     assert stamps[0] == pytest.approx(1134864629.895182)
     grid = load_map(out / "map.yaml")

@@ -14,7 +14,9 @@ packages may use the same helper or write the hooks by hand (see docs/writing-pl
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import pkgutil
+from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -34,19 +36,46 @@ class BuiltinPackage:
         self._modules: list[ModuleType] | None = None
         self.problems: list[tuple[str, str]] = []  # (module, message) of modules that failed to import
 
+    def module_names(self) -> list[str]:
+        root = importlib.import_module(self.package)
+        names = [self.package]
+        paths = getattr(root, "__path__", None)
+        if paths is not None:
+            names += sorted(info.name for info in pkgutil.walk_packages(paths, self.package + "."))
+        return names
+
     def modules(self) -> list[ModuleType]:
         if self._modules is None:
-            root = importlib.import_module(self.package)
-            found = [root]
-            paths = getattr(root, "__path__", None)
-            if paths is not None:
-                for info in sorted(pkgutil.walk_packages(paths, self.package + "."), key=lambda i: i.name):
-                    try:
-                        found.append(importlib.import_module(info.name))
-                    except Exception as exc:  # one broken module must not hide its siblings
-                        self.problems.append((info.name, f"failed to import: {type(exc).__name__}: {exc}"))
-            self._modules = found
+            self._modules = [m for m in (self._import(name) for name in self.module_names()) if m is not None]
         return self._modules
+
+    def _import(self, name: str) -> ModuleType | None:
+        try:
+            return importlib.import_module(name)
+        except Exception as exc:  # one broken module must not hide its siblings
+            problem = (name, f"failed to import: {type(exc).__name__}: {exc}")
+            if problem not in self.problems:
+                self.problems.append(problem)
+            return None
+
+    def command_modules(self) -> list[ModuleType]:
+        """Only the modules that define ``register_commands``, found without importing the others.
+
+        Keeps ``trenchbot --help`` from importing every algorithm and its dependencies.
+        """
+        found = []
+        for name in self.module_names():
+            spec = importlib.util.find_spec(name)
+            origin = spec.origin if spec is not None else None
+            try:
+                source = Path(origin).read_text(encoding="utf-8") if origin and origin.endswith(".py") else ""
+            except OSError:
+                source = ""
+            if "def register_commands(" in source:
+                module = self._import(name)
+                if module is not None:
+                    found.append(module)
+        return found
 
     def load_problems(self) -> list[tuple[str, str]]:
         self.modules()
@@ -91,7 +120,7 @@ class BuiltinPackage:
 
     @hookimpl
     def trenchbot_register_commands(self, app: typer.Typer) -> None:
-        for module in self.modules():
+        for module in self.command_modules():
             register: Any = getattr(module, "register_commands", None)
             if callable(register):
                 register(app)

@@ -187,6 +187,11 @@ def _matches(where: dict[str, Any], group: Group, row_index: dict[str, int], met
 # --------------------------------------------------------------------------- outputs
 
 
+def _axis_title(report: SweepReport, axis: str) -> str:
+    spec_axis = report.spec.axes.get(axis)
+    return spec_axis.label if spec_axis is not None and spec_axis.label else axis
+
+
 def summary_csv(report: SweepReport) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -223,14 +228,15 @@ def summary_markdown(report: SweepReport, plot_names: dict[str, str] | None = No
         "## Runs per group",
         "",
     ]
-    head = [*report.row_axes, "method", "planned", "finished", "failed", "missing", "seeds"]
+    rows_head = [_axis_title(report, a) for a in report.row_axes]
+    head = [*rows_head, "method", "planned", "finished", "failed", "missing", "seeds"]
     lines += _md_table(head, [[*g.rows, g.method, str(len(g.planned)), str(len(g.results)), str(len(g.errors)),
                                 str(g.missing), str(g.seeds)] for g in report.groups])
     for m in report.metrics:
         better = {"lower": ", lower is better", "higher": ", higher is better"}.get(m.better, "")
         lines += ["", f"## {m.title}{better}", ""]
         has_paper = any((i, m.name) in report.paper for i in range(len(report.groups)))
-        head = [*report.row_axes, "method", "n", "mean", "std", "median", "95 % CI"]
+        head = [*rows_head, "method", "n", "mean", "std", "median", "95 % CI"]
         if has_paper:
             head += ["paper", "ours / paper - 1"]
         rows = []
@@ -312,7 +318,7 @@ def plot_metric(report: SweepReport, metric: Metric, path: Path) -> None:
             paper_drawn = True
     ax.set_xticks(range(len(row_keys)))
     if report.row_axes:
-        ax.set_xticklabels([", ".join(f"{a}={v}" for a, v in zip(report.row_axes, rk, strict=True))
+        ax.set_xticklabels([", ".join(f"{_axis_title(report, a)}={v}" for a, v in zip(report.row_axes, rk, strict=True))
                             for rk in row_keys], fontsize=8)
     else:
         ax.set_xticklabels([""])

@@ -27,6 +27,8 @@ from typing import Any
 from trenchbot.core.errors import ConfigError
 
 MANIFEST = "sweep.json"
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 SESSIONS = "sessions.jsonl"
 
 
@@ -34,6 +36,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()

@@ -11,8 +11,10 @@ run's axis chose) in the world ``straight-<channel_m>`` (or ``world``), with
 - the mission ending when the fusion policy reports the mission finished (reached or given up),
   or after ``timeout_s`` (default 25 s per metre of channel).
 
-Metrics: the fusion policy's figures (``navigation.*``: success, time_s, path_length_m,
-tracking_error_m, local planner calls, replans, stops) plus ``sim_time_s`` and ``timed_out``.
+Metrics: the fusion policy's figures (success, time_s, path_length_m, tracking_error_m, local
+planner calls, replans, stops) plus ``sim_time_s`` and ``timed_out``. ``time_s`` and
+``path_length_m`` are those of a trial that reached its goal (None otherwise, as in the paper's
+table); ``elapsed_s`` and ``travelled_m`` are recorded for every trial.
 """
 
 from __future__ import annotations
@@ -84,7 +86,14 @@ def run_channel_trial(params: dict[str, Any]) -> dict[str, Any]:
         raise RunFailed(str(summary.get("error")))
     nav = summary.get("navigation") or {}
     metrics = flatten({k: v for k, v in nav.items() if k not in ("goal", "fusion")})
-    metrics["success"] = bool(nav.get("success"))
+    success = bool(nav.get("success"))
+    metrics["success"] = success
+    # the paper's time and length are those of trials that reached the goal: not of a timed-out trial
+    metrics["elapsed_s"] = metrics.get("time_s")
+    metrics["travelled_m"] = metrics.get("path_length_m")
+    if not success:
+        metrics["time_s"] = None
+        metrics["path_length_m"] = None
     metrics["sim_time_s"] = summary.get("sim_time_s")
     metrics["timed_out"] = not bool(nav.get("finished"))
     return metrics

@@ -3,7 +3,8 @@ description: >
   The paper's Table 2 on the simulated bench: the traditional and the proposed fusion of global
   and local planning in straight channels of 10, 20 and 30 m, five start/goal pairs each, five
   repeats (seeds) each. Time to goal and distance travelled per trial; also success, tracking
-  error, local planner calls and replans. The paper's numbers are from the real trench.
+  error, local planner calls and replans. Time and length count trials that reached the goal;
+  elapsed time and distance travelled count every trial. The paper's numbers are from the real trench.
 task: trenchbot.evaluation.adapters.closed_loop:run_channel_trial
 profile: profiles/table2-bench.yaml
 axes:
@@ -18,6 +19,8 @@ metrics:
   - {name: time_s, label: time to goal, unit: s, better: lower}
   - {name: path_length_m, label: path length, unit: m, better: lower}
   - {name: success, label: goal reached (share), better: higher}
+  - {name: elapsed_s, label: mission time (every trial), unit: s}
+  - {name: travelled_m, label: distance travelled (every trial), unit: m}
   - {name: tracking_error_m, label: mean tracking error, unit: m, better: lower}
   - {name: local_planner_calls, label: local planner calls, better: lower}
   - {name: replans, label: replans, better: lower}

@@ -1,0 +1,82 @@
+"""The adapters that run other areas' code as sweep tasks (planners, runtime, SLAM on a real log)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from trenchbot.evaluation.adapters.runtime import flatten, run_profile, run_slam_log
+from trenchbot.evaluation.engines import InlineEngine
+from trenchbot.evaluation.plan import plan_runs
+from trenchbot.evaluation.runner import Sweep
+from trenchbot.evaluation.spec import load_spec
+
+
+def job(tmp_path: Path, **params):
+    return {"seed": 0, "run_id": "0" * 64, "artifact_dir": str(tmp_path / "art"), **params}
+
+
+def test_flatten_keeps_plain_figures():
+    assert flatten({"a": 1, "b": {"c": 2.5, "d": float("nan"), "e": [1, 2]}, "f": True}) == {
+        "a": 1, "b.c": 2.5, "b.d": None, "f": True}
+
+
+def test_run_profile_on_the_loopback_profile(tmp_path):
+    from trenchbot.core.profile import load_profile
+
+    profile = load_profile("loopback", ["mission.duration_s=2"]).resolved_dict()
+    metrics = run_profile(job(tmp_path, profile=profile))
+    assert metrics["status"] == "completed" and metrics["sim_time_s"] == pytest.approx(2.0)
+    assert metrics["slam.scans"] > 0
+    assert (tmp_path / "art" / "summary.json").is_file()
+
+
+def test_table1_cell_and_movingai_file(shared_data, tmp_path):
+    from trenchbot.evaluation.adapters.planners import run_movingai_file, run_table1_cell
+
+    cell = run_table1_cell(job(tmp_path, planner="forward-astar", scene=2, repeats=2))
+    assert cell["found"] and cell["inflections"] >= 1 and cell["time_ms"] > 0 and cell["high_risk"] is False
+    scen = shared_data / "movingai" / "scen" / "maze-32-32-2-even-1.scen"
+    files = {"scen": str(scen), "map": str(shared_data / "movingai" / "maps" / "maze-32-32-2.map")}
+    metrics = run_movingai_file(job(tmp_path, planner="astar", scen=files, sample=10))
+    assert metrics["queries"] == 10 and metrics["optimal_fraction"] == 1.0 and metrics["illegal"] == 0
+
+
+def test_slam_log_on_part_of_the_mit_csail_log(shared_data, tmp_path):
+    folder = shared_data / "slam" / "mit-csail"
+    lines = (folder / "mit-csail.clf").read_text().splitlines()
+    head = [line for line in lines if line.startswith("FLASER")][:300]
+    log = tmp_path / "part.clf"
+    log.write_text("\n".join(head) + "\n")
+    last = float(head[-1].split()[-3])
+    rel_lines = [r for r in (folder / "mit-csail.relations").read_text().splitlines()
+                 if r.strip() and float(r.split()[1]) <= last]
+    relations = tmp_path / "part.relations"
+    relations.write_text("\n".join(rel_lines) + "\n")
+    metrics = run_slam_log(job(tmp_path, slam="dead-reckoning", log={"log": str(log), "relations": str(relations)}))
+    assert metrics["scans"] == 300 and metrics["matched"] == len(rel_lines) > 10
+    assert 0 < metrics["trans_mean_m"] < 5 and metrics["path_length_m"] > 1
+
+
+def test_slam_logs_suite_plans_every_slam_plugin(shared_data):
+    from trenchbot.core.plugin import PluginKind
+    from trenchbot.core.registry import default_registry
+
+    spec, path = load_spec("suite:slam-logs")
+    runs = plan_runs(spec, path)
+    assert {r.point["slam"] for r in runs} == set(default_registry().names(PluginKind.SLAM))
+    assert set(runs[0].identity["params"]["log"]["files"]) == {"log", "relations"}
+
+
+def test_table2_trial_through_the_harness(tmp_path):
+    """One real closed-loop trial, cut at 2 s of simulated time: the plumbing, not the result."""
+    spec, path = load_spec("suite:table2", ["params.timeout_s=2", "seeds.count=1", "axes.pair=[1]",
+                                            "axes.channel_m=[10]", "axes.fusion.values=[proposed]"])
+    outcome = Sweep(spec, path, tmp_path / "t2").run(InlineEngine())
+    assert (outcome.planned, outcome.succeeded) == (1, 1), outcome.failures
+    store = Sweep(spec, path, tmp_path / "t2").store
+    result = store.read_result(Sweep(spec, path, tmp_path / "t2").runs[0].run_id)
+    assert result["metrics"]["sim_time_s"] == pytest.approx(2.0, abs=0.11)
+    assert result["identity"]["profile"]["fusion"]["type"] == "proposed"
+    art = next((tmp_path / "t2" / "artifacts").iterdir())
+    assert (art / "prior_map.yaml").is_file() and (art / "summary.json").is_file()

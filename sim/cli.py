@@ -45,14 +45,13 @@ def register_commands(app: typer.Typer) -> None:
         name: Annotated[str | None, typer.Option(help="World name (default: gen-SEED-LENGTH).")] = None,
     ) -> None:
         """Generate a random trench world (same seed -> same world)."""
-        from trenchbot.sim.generator import GeneratorOptions, generate_world
+        from trenchbot.sim.generator import generate_world
 
-        opts = GeneratorOptions(
+        world = generate_world(dict(
             seed=seed, length=length, bends=bends, junctions=junctions, roughness=roughness, sand_fraction=sand,
             obstacles_per_10m=obstacles, hanging_per_10m=hanging, dynamic=dynamic, pits_per_10m=pits, slopes=slopes,
             name=name,
-        )
-        world = generate_world(opts)
+        ))
         out.parent.mkdir(parents=True, exist_ok=True)
         world.save(out)
         typer.echo(f"wrote {out}: {world.name}, {world.main_length:.1f} m, {len(world.trench.sections)} sections, "

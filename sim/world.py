@@ -133,8 +133,8 @@ class BracketSpec(_Strict):
     enabled: bool = True
     spacing: float = Field(1.0, gt=0, description="m along the trench")
     start: float = Field(0.5, ge=0, description="first bracket, m along the trench")
-    heights: list[float] = Field(default_factory=lambda: [0.45, 0.75, 1.05], description="m above floor")
-    depth: float = Field(0.25, gt=0, description="how far an arm reaches out from the wall, m")
+    heights: list[float] = Field(default_factory=lambda: [0.3, 0.6, 0.9, 1.2], description="m above floor")
+    depth: float = Field(0.2, gt=0, description="how far an arm reaches out from the wall, m")
     thickness: float = Field(0.04, gt=0, description="arm section, m")
     sides: Literal["both", "left", "right"] = "both"
     cables_per_arm: int = Field(2, ge=0, le=6, description="cables lying on each arm, run along the wall")

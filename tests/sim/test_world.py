@@ -100,3 +100,26 @@ def test_fuzzed_world_files_fail_only_with_config_error(data):
 
 def test_flat_helper_world_is_valid():
     assert flat_world().main_length == 10.0
+
+
+def test_every_builtin_world_builds(tmp_path):
+    from trenchbot.sim.simulator import scene_for
+
+    for name in builtin_worlds():
+        scene = scene_for(load_world(name))
+        assert scene.triangles.shape[0] > 1000, name
+
+
+def test_cli_generate_show_map(tmp_path, capsys):
+    world = tmp_path / "w.yaml"
+    assert main(["world", "generate", "--seed", "5", "--length", "20", "--bends", "1", "--out", str(world)]) == 0
+    assert main(["world", "show", str(world), "--out", str(tmp_path / "w.png")]) == 0
+    assert (tmp_path / "w.png").stat().st_size > 20_000
+    assert main(["world", "map", str(world), "--resolution", "0.1", "--out", str(tmp_path / "map.yaml")]) == 0
+    from trenchbot.core.mapio import load_map
+
+    grid = load_map(tmp_path / "map.yaml")
+    assert grid.resolution == 0.1
+    assert 0.05 < (grid.data == 0).mean() < 0.9
+    assert main(["world", "map", str(world), "--resolution", "0", "--out", str(tmp_path / "m2.yaml")]) == 2
+    assert main(["world", "generate", "--length", "500", "--out", str(tmp_path / "x.yaml")]) == 2

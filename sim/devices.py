@@ -161,6 +161,12 @@ class FakeLidar(_SimFake):
         dropout: float = Field(0.01, ge=0, le=1, description="probability a beam returns nothing")
         mount: str = Field("lidar", description="robot.sensors entry")
         frame_id: str = "laser"
+        skew_sectors: int = Field(
+            1, ge=1, le=720,
+            description="1: the whole scan from the pose at its stamp. N > 1: the rotation is cut into N "
+            "sectors, each cast from the pose at its own time (motion skew, as a spinning LIDAR sees it); the "
+            "stamp is then the time of the first beam (ROS convention) and the scan is returned once complete",
+        )
 
     config: Config
 
@@ -168,11 +174,29 @@ class FakeLidar(_SimFake):
         c = self.config
         mount = self.context.robot.mount(c.mount).transform()
         out: list[Message] = []
-        for stamp in self._due(c.rate_hz, until):
-            state = self.sim.state_at(stamp)
-            ranges = scan_ranges(self.sim.scene, self.sim.body_pose(state), mount, stamp, beams=c.beams, range_max=c.range_max)
+        period = 1.0 / c.rate_hz
+        for end in self._due(c.rate_hz, until):
+            if c.skew_sectors == 1:
+                stamp = end
+                state = self.sim.state_at(stamp)
+                ranges = scan_ranges(self.sim.scene, self.sim.body_pose(state), mount, stamp, beams=c.beams,
+                                     range_max=c.range_max)
+            else:
+                stamp = end - period
+                ranges = np.empty(c.beams)
+                bounds = np.linspace(0, c.beams, c.skew_sectors + 1).round().astype(int)
+                inc = 2 * math.pi / c.beams
+                for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
+                    if b1 <= b0:
+                        continue
+                    t_beam = stamp + (b0 + b1 - 1) / 2 * period / c.beams
+                    state = self.sim.state_at(t_beam)
+                    ranges[b0:b1] = scan_ranges(self.sim.scene, self.sim.body_pose(state), mount, t_beam,
+                                                beams=b1 - b0, angle_min=-math.pi + b0 * inc, angle_increment=inc,
+                                                range_max=c.range_max)
             ranges = lidar_noise(ranges, self.rng, sigma_m=c.sigma_m, sigma_frac=c.sigma_frac, dropout=c.dropout)
-            out.append(make_scan(ranges, stamp, rate_hz=c.rate_hz, range_min=c.range_min, range_max=c.range_max, frame_id=c.frame_id))
+            out.append(make_scan(ranges, stamp, rate_hz=c.rate_hz, range_min=c.range_min, range_max=c.range_max,
+                                 frame_id=c.frame_id))
         return out
 
 

@@ -217,6 +217,7 @@ def cast_plane(
     ``out`` holds the nearest hit distance per beam (initialise it to inf).
     """
     nbeams = out.shape[0]
+    turn = nbeams if wrap else max(nbeams, int(round(2.0 * math.pi / increment)))  # noqa: RUF046 - numba
     d = np.empty(3)
     pts = np.empty((2, 3))
     two_pi = 2.0 * math.pi
@@ -275,12 +276,10 @@ def cast_plane(
             k0 = int(math.ceil((lo - angle_min) / increment - 1e-9))  # noqa: RUF046 - numba
             k1 = int(math.floor((lo + span - angle_min) / increment + 1e-9))  # noqa: RUF046 - numba
             for kk in range(k0, k1 + 1):
-                idx = kk
-                if wrap:
-                    idx = kk % nbeams
-                    if idx < 0:
-                        idx += nbeams
-                elif idx < 0 or idx >= nbeams:
+                idx = kk % turn  # angles are compared modulo one turn
+                if idx < 0:
+                    idx += turn
+                if idx >= nbeams:
                     continue
                 c = cos_a[idx]
                 s = sin_a[idx]

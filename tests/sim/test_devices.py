@@ -217,3 +217,27 @@ def test_lidar_scan_message_fields():
     assert isinstance(s, LaserScan) and s.ranges.size == 720 and s.header.frame_id == "laser"
     assert s.angle_increment == pytest.approx(math.radians(0.5)) and s.range_min == 0.15 and s.range_max == 12.0
     assert 0.0 < (~s.valid_mask).mean() < 0.1  # dropouts (and no beam beyond 12 m here)
+
+
+@pytest.mark.parametrize("sectors", [1, 12])
+def test_lidar_motion_skew_when_asked(sectors):
+    world = flat_world(10.0)
+    context = RuntimeContext()
+    sim = TrenchSim({"world": "straight-10", "slip_noise": 0.0, "base_slip": 0.0}, context=context, instance_id="sim")
+    sim.configure()
+    sim.sim = Simulation(world, context.robot, rng=context.rng("sim"), motion=sim.sim.motion)
+    context.instances["sim"] = sim
+    lidar = FakeLidar({"skew_sectors": sectors, "sigma_m": 0.0, "sigma_frac": 0.0, "dropout": 0.0},
+                      context=context, instance_id="lidar")
+    lidar.setup()
+    sim.sim.command(0.2, 0.2)
+    scan = lidar.read(2.0)[-1]
+    # beam 0 looks straight back (-180 deg), beam 719 almost straight back (+179.5 deg), measured
+    # 0.1 s later in a spinning scan: the robot has moved 2 cm away from the wall behind meanwhile
+    diff = float(scan.ranges[719] - scan.ranges[0])
+    if sectors == 1:
+        assert scan.header.stamp == pytest.approx(2.0)
+        assert abs(diff) < 0.001
+    else:
+        assert scan.header.stamp == pytest.approx(1.9)
+        assert diff == pytest.approx(0.2 * 0.1 * (sectors - 1) / sectors, abs=0.002)

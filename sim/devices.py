@@ -9,6 +9,7 @@ Every random stream is ``context.rng(instance_id)``: same seed, same data.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -186,7 +187,7 @@ class FakeLidar(_SimFake):
                 ranges = np.empty(c.beams)
                 bounds = np.linspace(0, c.beams, c.skew_sectors + 1).round().astype(int)
                 inc = 2 * math.pi / c.beams
-                for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
+                for b0, b1 in itertools.pairwise(bounds.tolist()):
                     if b1 <= b0:
                         continue
                     t_beam = stamp + (b0 + b1 - 1) / 2 * period / c.beams

@@ -134,7 +134,7 @@ class InspectionMonitor(Observer):
         locate_hot_spots: bool = Field(True, description="place IR hot spots where they are, not at the robot")
         locate_min_delta_k: float = Field(5.0, ge=0, description="place only spots this much above ambient")
         depth_max_age_s: float = Field(0.6, ge=0, description="use a depth frame this recent to place hot spots")
-        ir_alarm_range_m: float = Field(3.0, gt=0, description="alarm on a placed hot spot only within this range")
+        ir_alarm_range_m: float = Field(2.5, gt=0, description="alarm on a placed hot spot only within this range")
         ir_min_fixes: int = Field(2, ge=1, description="fixes within range before a hot spot is placed")
         ir_fix_window_s: float = Field(3.0, gt=0, description="a hot spot's place: median of the fixes this recent")
         ir_peak_hold_s: float = Field(2.0, ge=0, description="IR maximum = peak over this window (far spots flicker)")

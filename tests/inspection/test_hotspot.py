@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from trenchbot.core.messages import Attitude, CameraIntrinsics, Header, LaserScan, Transform3D
 from trenchbot.plugins.inspection.hotspot import OPTICAL_TO_BODY, locate_hot_spot
 

@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
-from trenchbot.core.errors import ConfigError, ControllerError, PlanningError
+from trenchbot.core.errors import ConfigError, ControllerError, PlanningError, StartOccupied
 from trenchbot.core.kinds import ControlInput, Controller, FusionPolicy, Planner, PlanResult, Slam
 from trenchbot.core.mapio import load_map
 from trenchbot.core.messages import FloatArray, Header, OccupancyGrid, Path, Pose2D, VelocityCommand
@@ -40,6 +40,16 @@ from trenchbot.plugins.controllers.obstacle_layer import ObstacleLayer, StaticMa
 from trenchbot.plugins.controllers.safety import SafetyGuard
 
 PATH_SPACING = 0.05
+
+
+def clear_disc(grid: OccupancyGrid, x: float, y: float, radius: float) -> OccupancyGrid:
+    """A copy of ``grid`` with the cells within ``radius`` of (x, y) free."""
+    data = grid.data.copy()
+    rows, cols = np.mgrid[0 : grid.height, 0 : grid.width]
+    cx = grid.origin.x + (cols + 0.5) * grid.resolution
+    cy = grid.origin.y + (rows + 0.5) * grid.resolution
+    data[(cx - x) ** 2 + (cy - y) ** 2 <= radius * radius] = 0
+    return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
 
 class NavigationConfig(PluginConfig):
@@ -62,9 +72,9 @@ class NavigationConfig(PluginConfig):
     cluster_link: float = Field(0.15, gt=0, description="new-obstacle points this close belong to one obstacle, m")
     layer_resolution: float = Field(0.05, gt=0)
     layer_size: float = Field(10.0, gt=1)
-    layer_persistence_s: float = Field(5.0, gt=0)
+    layer_persistence_s: float = Field(3.0, gt=0, description="a cell not hit for this long is dropped, s")
     obstacle_range: float = Field(3.0, gt=0, description="obstacle points handed to DWA and the guard, m")
-    stop_margin: float = Field(0.05, ge=0, description="safety guard margin around the body, m")
+    stop_margin: float = Field(0.02, ge=0, description="safety guard margin around the body, m")
     degraded_timeout_s: float = Field(2.0, ge=0, description="stop when SLAM is degraded this long, s")
     stuck_timeout_s: float = Field(15.0, gt=0, description="replan when no progress for this long, s")
     max_replans: int = Field(5, ge=0)
@@ -258,10 +268,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         start = frame.inverse().compose(pose)
         goal = frame.inverse().compose(Pose2D(self.goal[0], self.goal[1], pose.yaw))
         self.mode = "planning"
-        try:
-            result = self.planner.plan(grid, start, goal)
-        except PlanningError as exc:
-            result = PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
+        result = self._plan_on(grid, start, goal)
         self.plan_result = result
         if not result.found or result.path is None or len(result.path) == 0:
             self.plan_failures += 1
@@ -288,6 +295,32 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if self.config.publish:
             self.context.publish(f"{self.instance_id}/global", self.global_path)
         return True
+
+    def _plan_on(self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D) -> PlanResult:
+        """The planner's answer; a start inside an obstacle's inflation (the robot stopped beside it) is
+        retried once with the cells under the robot's body cleared: the body is there, nothing else is."""
+        try:
+            return self.planner.plan(grid, start, goal)
+        except StartOccupied:
+            cleared = clear_disc(grid, start.x, start.y, self.robot.width / 2 + 0.1)
+            try:
+                return self.planner.plan(cleared, start, goal)
+            except PlanningError as exc:
+                return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
+        except PlanningError as exc:
+            return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
+
+    def local_reference(self, start: Pose2D, goal: tuple[float, float]) -> FloatArray | None:
+        """A path from ``start`` around what the obstacle layer sees to ``goal`` (the global planner on the
+        layer's window, unknown cells free), or None when there is none."""
+        grid = self.layer.to_occupancy_grid()
+        data = grid.data.copy()
+        data[data < 0] = 0
+        local = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+        result = self._plan_on(local, start, Pose2D(goal[0], goal[1], start.yaw))
+        if not result.found or result.path is None or len(result.path) < 2:
+            return None
+        return result.path.points
 
     def on_new_path(self, path: Path, t: float) -> None:
         """Called when a global path is (re)planned."""

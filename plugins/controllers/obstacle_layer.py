@@ -13,9 +13,61 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.messages import FloatArray, LaserScan, OccupancyGrid, Pose2D
+
+
+@numba.njit(cache=True)
+def _trace_scan(
+    logodds: np.ndarray, last_hit: np.ndarray, ox: float, oy: float, cos: np.ndarray, sin: np.ndarray,
+    ranges: np.ndarray, max_clear: float, hit: float, miss: float, clamp: float, stamp: float,
+) -> None:  # pragma: no cover - compiled
+    """Walk every beam through the grid (Amanatides-Woo): cells passed get ``-miss`` once per scan,
+    the cell of the return ``+hit``; a cell hit by any beam of this scan is not cleared by another."""
+    n = logodds.shape[0]
+    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit
+    for b in range(ranges.shape[0]):
+        r = ranges[b]
+        dx, dy = cos[b], sin[b]
+        hx, hy = ox + dx * r, oy + dy * r
+        hc, hr = int(math.floor(hx)), int(math.floor(hy))  # noqa: RUF046 - numba
+        if 0 <= hc < n and 0 <= hr < n:
+            touched[hr, hc] = 2
+        length = min(r, max_clear)
+        c, row = int(math.floor(ox)), int(math.floor(oy))  # noqa: RUF046 - numba
+        step_c = 1 if dx > 0 else -1
+        step_r = 1 if dy > 0 else -1
+        t_dc = abs(1.0 / dx) if dx != 0 else math.inf
+        t_dr = abs(1.0 / dy) if dy != 0 else math.inf
+        t_c = ((c + 1 - ox) if dx > 0 else (ox - c)) * t_dc if dx != 0 else math.inf
+        t_r = ((row + 1 - oy) if dy > 0 else (oy - row)) * t_dr if dy != 0 else math.inf
+        t = 0.0
+        while t < length:
+            if c == hc and row == hr:
+                break
+            if 0 <= c < n and 0 <= row < n:
+                if touched[row, c] == 0:
+                    touched[row, c] = 1
+            elif t > 0:
+                break
+            if t_c < t_r:
+                t = t_c
+                t_c += t_dc
+                c += step_c
+            else:
+                t = t_r
+                t_r += t_dr
+                row += step_r
+    for i in range(n):
+        for j in range(n):
+            mark = touched[i, j]
+            if mark == 1:
+                logodds[i, j] = max(logodds[i, j] - miss, -clamp)
+            elif mark == 2:
+                logodds[i, j] = min(logodds[i, j] + hit, clamp)
+                last_hit[i, j] = stamp
 
 
 class ObstacleLayer:
@@ -29,7 +81,7 @@ class ObstacleLayer:
         clamp: float = 2.0,
         threshold: float = 0.6,
         persistence_s: float = 5.0,
-        max_clear_range: float = 6.0,
+        max_clear_range: float = 4.5,
     ) -> None:
         if resolution <= 0 or size_m <= 2 * resolution:
             raise ConfigError(f"obstacle layer: bad geometry (resolution {resolution}, size {size_m})")
@@ -78,31 +130,19 @@ class ObstacleLayer:
         self.stamp = float(scan.header.stamp if stamp is None else stamp)
         self.recentre(sensor_pose.x, sensor_pose.y)
         res = self.resolution
+        raw = scan.ranges.astype(np.float64)
         valid = scan.valid_mask
-        angles = scan.angles[valid] + sensor_pose.yaw
-        ranges = scan.ranges[valid].astype(np.float64)
-        cos, sin = np.cos(angles), np.sin(angles)
-        ox, oy = sensor_pose.x / res, sensor_pose.y / res
-        # cells the beams pass through (ray clearing), sampled every half cell, up to one cell short of the hit
-        clear_len = np.minimum(ranges, self.max_clear_range) / res - 1.0
-        n_samples = math.ceil(max(float(clear_len.max()) if clear_len.size else 0.0, 0.0) * 2) + 1
-        t = np.arange(n_samples, dtype=np.float64)[None, :] * 0.5
-        keep = t < clear_len[:, None]
-        free_c = np.floor(ox + cos[:, None] * t)[keep].astype(np.int64) - self.origin[0]
-        free_r = np.floor(oy + sin[:, None] * t)[keep].astype(np.int64) - self.origin[1]
-        hit_c = np.floor(ox + cos * ranges / res).astype(np.int64) - self.origin[0]
-        hit_r = np.floor(oy + sin * ranges / res).astype(np.int64) - self.origin[1]
-        n = self.cells
-        inside_f = (free_c >= 0) & (free_c < n) & (free_r >= 0) & (free_r < n)
-        inside_h = (hit_c >= 0) & (hit_c < n) & (hit_r >= 0) & (hit_r < n)
-        hit_idx = np.unique(hit_r[inside_h] * n + hit_c[inside_h])
-        free_idx = np.unique(free_r[inside_f] * n + free_c[inside_f])
-        free_idx = np.setdiff1d(free_idx, hit_idx, assume_unique=True)
-        flat = self.logodds.reshape(-1)
-        flat[free_idx] -= self.miss
-        flat[hit_idx] += self.hit
-        np.clip(flat, -self.clamp, self.clamp, out=flat)
-        self.last_hit.reshape(-1)[hit_idx] = self.stamp
+        # REP 117: +inf (or beyond range_max) is "no return: free as far as the sensor sees"; nan is invalid
+        with np.errstate(invalid="ignore"):
+            open_beam = (np.isposinf(raw) | (np.isfinite(raw) & (raw > scan.range_max)))
+        use = valid | open_beam
+        angles = scan.angles[use] + sensor_pose.yaw
+        ranges = np.where(valid[use], raw[use], np.inf)
+        _trace_scan(
+            self.logodds, self.last_hit, (sensor_pose.x / res) - self.origin[0], (sensor_pose.y / res) - self.origin[1],
+            np.cos(angles), np.sin(angles), ranges / res, self.max_clear_range / res,
+            self.hit, self.miss, self.clamp, self.stamp,
+        )
 
     def clear(self) -> None:
         self.logodds[:] = 0.0

@@ -34,6 +34,10 @@ class ProposedFusion(NavigationPolicy):
 
     class Config(NavigationConfig):
         local_goal_tolerance: float = Field(0.2, gt=0, description="m")
+        local_reference: bool = Field(
+            True, description="reference DWA to a path planned around the obstacle on the obstacle layer "
+            "(false: the straight segment to the local goal)"
+        )
 
     config: Config
 
@@ -52,7 +56,10 @@ class ProposedFusion(NavigationPolicy):
         self.mode = "avoid"
         start = np.array([inputs.pose.x, inputs.pose.y])
         goal = np.array(blockage.local_goal)
-        self.local_path = Path(Header(inputs.stamp, "map"), densify(np.vstack((start, goal)), 0.05))
+        reference = self.local_reference(inputs.pose, blockage.local_goal) if self.config.local_reference else None
+        if reference is None:
+            reference = np.vstack((start, goal))
+        self.local_path = Path(Header(inputs.stamp, "map"), densify(reference, 0.05))
         self.local.reset()
 
     def _resume(self, s_resume: float) -> None:

@@ -2,15 +2,17 @@ suite: fig13
 description: >
   Figure 13's parameter study of the adaptive keyframe SLAM on the simulated rough channel: the
   paper's (theta, tau, K) = (15 deg, 0.5 m, 20), (10 deg, 0.3 m, 20), (5 deg, 0.2 m, 10) and one
-  setting below them ("lower thresholds made it worse again"), against the ground truth: ATE, RPE
+  setting below them ("lower thresholds made it worse again"), on the first 20 m of the rough-40
+  world (roughness, pits, bumps, sand), against the ground truth: ATE, RPE
   per metre, map length error (negative = the paper's shortened map), keyframes and failures.
-  The robot drives the channel under the proposed fusion policy.
+  The robot drives under the bench-nav profile (proposed fusion) towards a goal 19.5 m ahead.
 task: trenchbot.evaluation.adapters.runtime:run_slam_sim
-profile: profiles/table2-bench.yaml
+profile: bench-nav
 profile_overrides:
-  - devices.sim.params.world=straight-20
-  - fusion.params.goal=[17.0, 0.0]
-  - mission.duration_s=150
+  - devices.sim.params.world=rough-40
+  - fusion.params.goal=[20.0, 0.0]
+  - fusion.params.initial_pose=[0.5, 0.0, 0.0]
+  - mission.duration_s=200
 points:
   - {theta_deg: 15, tau_m: 0.5, k_failures: 20}
   - {theta_deg: 10, tau_m: 0.3, k_failures: 20}

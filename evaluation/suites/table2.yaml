@@ -1,17 +1,20 @@
 suite: table2
 description: >
-  The paper's Table 2 on the simulated bench: the traditional and the proposed fusion of global
-  and local planning in straight channels of 10, 20 and 30 m, five start/goal pairs each, five
-  repeats (seeds) each. Time to goal and distance travelled per trial; also success, tracking
+  The paper's Table 2 on the simulated bench (the controllers area's experiment,
+  trenchbot.plugins.controllers.table2, run case by case): the traditional and the proposed fusion
+  of global and local planning in straight channels of 10, 20 and 30 m, five start/goal pairs with
+  a seeded dynamic obstacle each, five repeats (seeds: sensor noise and slip) each. Time to goal and distance travelled per trial; also success, tracking
   error, local planner calls and replans. Time and length count trials that reached the goal;
   elapsed time and distance travelled count every trial. The paper's numbers are from the real trench.
-task: trenchbot.evaluation.adapters.closed_loop:run_channel_trial
-profile: profiles/table2-bench.yaml
+task: trenchbot.evaluation.adapters.table2:run_table2_case
+profile: bench-nav  # resolved by the harness so that its content enters the run ids
+params:
+  scene_seed: 0
+  overrides: []
 axes:
   fusion:
     values: [traditional, proposed]
     plugin: fusion
-    target: profile.fusion.type
   channel_m: [10, 20, 30]
   pair: [0, 1, 2, 3, 4]
 seeds: {count: 5}
@@ -22,6 +25,8 @@ metrics:
   - {name: elapsed_s, label: mission time (every trial), unit: s}
   - {name: travelled_m, label: distance travelled (every trial), unit: m}
   - {name: tracking_error_m, label: mean tracking error, unit: m, better: lower}
+  - {name: collisions, label: collisions, better: lower}
+  - {name: min_clearance_m, label: minimum clearance, unit: m, better: higher}
   - {name: local_planner_calls, label: local planner calls, better: lower}
   - {name: replans, label: replans, better: lower}
 report: {method: fusion, rows: [channel_m]}

@@ -286,7 +286,7 @@ trench:
   sections:
     - {type: straight, length: 32}
 floor:
-  roughness: {amplitude: 0.01, correlation: 0.25}
+  roughness: {amplitude: 0.004, correlation: 0.3}
   slopes:
     - {at: 6.0, length: 2.0, angle_deg: 8}
     - {at: 8.0, length: 2.0, angle_deg: -8}

@@ -73,6 +73,8 @@ class EngineConfig(PluginConfig):
     icp_huber: float = Field(0.04, gt=0)
     icp_sigma: float = Field(0.05, gt=0, description="point-to-line noise used for the information (m)")
     min_inlier_fraction: float = Field(0.35, ge=0, le=1)
+    second_hypothesis_below: float = Field(
+        0.9, ge=0, le=1, description="inlier fraction below which a constant-velocity start is also tried")
     recover_below: float = Field(0.8, ge=0, le=1, description="inlier fraction that triggers a correlative search")
     recover_window_xy: float = Field(0.5, gt=0)
     recover_window_yaw_deg: float = Field(15.0, gt=0)
@@ -269,12 +271,12 @@ class GraphSlamEngine:
             result = self._icp(pts, self._submap, predicted, predicted, prior_info)
             # second hypothesis: constant velocity (odometry goes stale, then jumps, on real logs)
             alt = self._constant_velocity(t)
-            if alt is not None and (math.hypot(*(alt[:2] - predicted[:2])) > 0.05
-                                    or abs(wrap(alt[2] - predicted[2])) > math.radians(2.0)):
+            if alt is not None and result.inlier_fraction < cfg.second_hypothesis_below and (
+                    math.hypot(*(alt[:2] - predicted[:2])) > 0.05 or abs(wrap(alt[2] - predicted[2])) > math.radians(2.0)):
                 weak = prior_info * 0.01
                 second = self._icp(pts, self._submap, alt, alt, weak)
                 self.stats.second_hypotheses += 1
-                if second.inlier_fraction > result.inlier_fraction + 0.02:
+                if second.inlier_fraction > result.inlier_fraction + 0.05:
                     result, predicted, prior_info = second, alt, weak
             if result.inlier_fraction < cfg.recover_below:
                 result = self._recover(pts, predicted, prior_info, result)

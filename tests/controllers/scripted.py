@@ -12,8 +12,8 @@ from trenchbot.core.messages import LaserScan, Pose2D
 from trenchbot.core.profile import validate_profile
 from trenchbot.core.registry import PluginRegistry
 from trenchbot.core.runtime import Runtime
-from trenchbot.plugins.controllers.safety import rectangle_distance
 from trenchbot.plugins.controllers.geometry import to_body
+from trenchbot.plugins.controllers.safety import rectangle_distance
 from trenchbot.plugins.sensors.loopback import LoopbackChassis, LoopbackLidar
 
 

@@ -17,7 +17,7 @@ from .scripted import nav_profile, run_mission
 @pytest.mark.parametrize("fusion", ["proposed", "traditional"])
 def test_free_corridor_reaches_the_goal_on_the_path(fusion: str) -> None:
     # the box sits out of the way, against the far wall beyond the goal
-    runtime, summary, truth = run_mission(nav_profile(fusion, goal=6.0, box=(9.0, 0.0, 0.1, 0.1)))
+    _runtime, summary, truth = run_mission(nav_profile(fusion, goal=6.0, box=(9.0, 0.0, 0.1, 0.1)))
     nav = summary["navigation"]
     assert nav["success"], nav
     assert summary["success"] is True
@@ -33,7 +33,7 @@ APPEARS = {"box": (30.0, -0.25, 0.15, 0.15), "velocity": (-260.0, 0.0), "moves":
 
 
 def test_the_global_path_avoids_an_obstacle_it_was_planned_with() -> None:
-    runtime, summary, truth = run_mission(nav_profile("proposed", goal=8.0, box=(4.0, -0.3, 0.15, 0.15)))
+    _runtime, summary, truth = run_mission(nav_profile("proposed", goal=8.0, box=(4.0, -0.3, 0.15, 0.15)))
     nav = summary["navigation"]
     assert nav["success"], nav
     assert truth["min_clearance"] > 0.0
@@ -41,7 +41,7 @@ def test_the_global_path_avoids_an_obstacle_it_was_planned_with() -> None:
 
 
 def test_proposed_detours_around_a_new_obstacle_once() -> None:
-    runtime, summary, truth = run_mission(nav_profile("proposed", goal=8.0, **APPEARS))
+    _runtime, summary, truth = run_mission(nav_profile("proposed", goal=8.0, **APPEARS))
     nav = summary["navigation"]
     assert nav["success"], nav
     assert truth["min_clearance"] > 0.0  # never touched the box or a wall
@@ -53,7 +53,7 @@ def test_proposed_detours_around_a_new_obstacle_once() -> None:
 
 
 def test_traditional_runs_dwa_segment_by_segment() -> None:
-    runtime, summary, truth = run_mission(nav_profile("traditional", goal=8.0, **APPEARS))
+    _runtime, summary, truth = run_mission(nav_profile("traditional", goal=8.0, **APPEARS))
     nav = summary["navigation"]
     assert nav["success"], nav
     assert truth["min_clearance"] > 0.0
@@ -64,7 +64,7 @@ def test_traditional_runs_dwa_segment_by_segment() -> None:
 
 def test_an_obstacle_that_moves_onto_the_path_after_planning() -> None:
     # the box waits against the wall, then slides onto the path while the robot approaches
-    runtime, summary, truth = run_mission(
+    _runtime, summary, truth = run_mission(
         nav_profile("proposed", goal=8.0, box=(4.5, 0.42, 0.12, 0.12), velocity=(0.0, -0.25), moves=(5.0, 7.0))
     )
     nav = summary["navigation"]
@@ -75,7 +75,7 @@ def test_an_obstacle_that_moves_onto_the_path_after_planning() -> None:
 
 def test_a_blocked_corridor_stops_without_collision_and_gives_up() -> None:
     # a wall across the corridor: no way through; the robot must stop short and report failure
-    runtime, summary, truth = run_mission(
+    _runtime, summary, truth = run_mission(
         nav_profile("proposed", goal=8.0, box=(4.0, 0.0, 0.1, 0.7), duration=60.0,
                     extra={"fusion": {"type": "proposed", "params": {"goal": [8.0, 0.0], "stuck_timeout_s": 5.0,
                                                                    "max_replans": 1}}})

@@ -1,9 +1,12 @@
 extends: bench
 description: >-
-  Inspection mission on the bench trench: patrol with checkpoints every 5 m, alarms (hold on CH4,
-  do not enter water), condition grades, the operator view served on localhost, report.html at the end.
+  Inspection mission on the simulated trench with a hot joint, a CH4 leak and a water pool:
+  checkpoints every 5 m, alarms (hold on CH4, do not enter water), per-segment grades, the
+  operator view served on localhost, DIR/report.html at the end. Run from the repository root
+  (the world is a file of the inspection package) or set devices.sim.params.world.
 devices:
-  sim: {type: trench-sim, params: {world: straight-30}}
+  sim: {type: trench-sim, params: {world: plugins/inspection/worlds/inspection-30.yaml}}
+  depth: {type: fake-depth, params: {sim: sim, rate_hz: 2}}   # places IR hot spots (2 Hz, with the IR)
 planner: {type: forward-astar}
 controllers:
   tracker: {type: pid-tracker}
@@ -17,10 +20,10 @@ fusion:
     checkpoint_sample_s: 3.0
     hold_timeout_s: 15.0
     on_hold_timeout: continue
-    navigation_type: proposed
-    navigation_params: {}
+    # navigation_type: proposed  # delegate each leg to the paper's fusion (plugins/controllers); until the
+    #                            # bench has a scan-matching SLAM the built-in wall-centring follower drives
 observers:
   monitor: {type: inspection-monitor}
   view: {type: operator-view, params: {serve: true}}
 mission:
-  duration_s: 400
+  duration_s: 320

@@ -21,6 +21,7 @@ import collections
 import json
 import math
 import os
+import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -139,6 +140,7 @@ class InspectionMonitor(Observer):
         ir_fix_window_s: float = Field(3.0, gt=0, description="a hot spot's place: median of the fixes this recent")
         ir_peak_hold_s: float = Field(2.0, ge=0, description="IR maximum = peak over this window (far spots flicker)")
         report: bool = Field(True, description="write OUTPUT_DIR/report.html at the end of the run")
+        announce: bool = Field(True, description="print where the record, report and recording are at the end")
 
     config: Config
 
@@ -177,6 +179,7 @@ class InspectionMonitor(Observer):
         self.output_dir: Path | None = None
         self._t = 0.0
         self._scan: LaserScan | None = None
+        self.report_path: Path | None = None
         self.hot_spot_fixes = 0
         self._ir_window: collections.deque[tuple[float, float]] = collections.deque()
         self._fixes: collections.deque[tuple[float, float, float, float]] = collections.deque()
@@ -498,8 +501,14 @@ class InspectionMonitor(Observer):
             return {"alarms": summary_alarms(self.events), "grades": self.grades()}
 
     def report(self) -> dict[str, Any]:
-        """summary.json: ``alarms`` (every raise) and ``grades`` (one per segment)."""
-        return self.summary_fields()
+        """summary.json: ``alarms`` (every raise), ``grades`` (one per segment), where the record and report are."""
+        out = self.summary_fields()
+        if self.output_dir is not None:
+            out["inspection"] = {
+                "record": str(self.output_dir / RECORD_DIR),
+                "report": str(self.output_dir / "report.html") if self.config.report else None,
+            }
+        return out
 
     def on_run_end(self, summary: dict[str, Any]) -> None:
         mission = self.context.instances.get(self.config.mission or "")
@@ -520,9 +529,17 @@ class InspectionMonitor(Observer):
             from trenchbot.plugins.inspection.report import write_report
 
             try:
-                write_report(self.output_dir)
+                self.report_path = write_report(self.output_dir)
             except Exception as exc:
                 self.context.log.warning("inspection report failed: %s", exc)
+        if self.config.announce and self.output_dir is not None:
+            recording = self.output_dir / RECORD_DIR / "operator.rrd"
+            lines = [f"inspection record: {self.output_dir / RECORD_DIR}"]
+            if self.report_path is not None:
+                lines.append(f"inspection report: {self.report_path}")
+            if recording.is_file():
+                lines.append(f"operator recording: {recording} (open with: rerun {recording})")
+            sys.stderr.write("\n".join(lines) + "\n")
 
 
 def _jsonable(obj: Any) -> Any:

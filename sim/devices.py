@@ -40,6 +40,7 @@ from trenchbot.core.messages import (
 )
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.sim.noise import NoiseTable, lidar_noise
+from trenchbot.sim.physics import AX, AZ, GX, GZ
 from trenchbot.sim.raycast import finish_depth
 from trenchbot.sim.sensors import (
     ASTRA_HFOV_DEG,
@@ -280,9 +281,9 @@ class FakeImu(_SimFake):
         a_noise = self.rng.standard_normal((n, 3)) * c.accel_noise
         g_walk = self.rng.standard_normal((n, 3)) * c.gyro_bias_walk * math.sqrt(dt)
         a_walk = self.rng.standard_normal((n, 3)) * c.accel_bias_walk * math.sqrt(dt)
-        states = [self.sim.state_at(stamp) for stamp in stamps]
-        gyro = np.array([s.gyro for s in states]) @ rot.T
-        accel = np.array([s.accel for s in states]) @ rot.T
+        rows = self.sim.rows_at(stamps)
+        gyro = rows[:, GX : GZ + 1] @ rot.T
+        accel = rows[:, AX : AZ + 1] @ rot.T
         bg = self.bg + np.cumsum(g_walk, axis=0)
         ba = self.ba + np.cumsum(a_walk, axis=0)
         self.bg, self.ba = bg[-1].copy(), ba[-1].copy()

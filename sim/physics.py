@@ -26,6 +26,44 @@ from trenchbot.sim.geometry import raster_bilinear
 
 
 @numba.njit(cache=True, fastmath=True)
+def rect_hit(rects: np.ndarray, x: float, y: float, c: float, s: float, hl: float, hw: float) -> int:
+    """Index of the first oriented rectangle the footprint (centre x, y; heading cos c, sin s) overlaps, or -1."""
+    hit = -1
+    reach = math.hypot(hl, hw)
+    for i in range(rects.shape[0]):
+        rx = rects[i, 0]
+        ry = rects[i, 1]
+        rhl = rects[i, 2]
+        rhw = rects[i, 3]
+        if (rx - x) ** 2 + (ry - y) ** 2 > (reach + math.hypot(rhl, rhw)) ** 2:
+            continue
+        ryaw = rects[i, 4]
+        rc = math.cos(ryaw)
+        rs = math.sin(ryaw)
+        separated = False
+        dx = rx - x
+        dy = ry - y
+        for axis in range(4):
+            if axis == 0:
+                axx, axy = c, s
+            elif axis == 1:
+                axx, axy = -s, c
+            elif axis == 2:
+                axx, axy = rc, rs
+            else:
+                axx, axy = -rs, rc
+            ra = hl * abs(c * axx + s * axy) + hw * abs(-s * axx + c * axy)
+            rb = rhl * abs(rc * axx + rs * axy) + rhw * abs(-rs * axx + rc * axy)
+            if abs(dx * axx + dy * axy) > ra + rb:
+                separated = True
+                break
+        if not separated:
+            hit = i
+            break
+    return hit
+
+
+@numba.njit(cache=True, fastmath=True)
 def evaluate_pose(
     height: np.ndarray,
     clearance: np.ndarray,
@@ -116,39 +154,7 @@ def evaluate_pose(
             wy = y + s * lx + c * ly
             if raster_bilinear(clearance, ox, oy, res, wx, wy) < 0.0:
                 wall = True
-    # obstacles: footprint rectangle against oriented rectangles (separating axis test)
-    hit = -1
-    reach = math.hypot(hl, hw)
-    for i in range(rects.shape[0]):
-        rx = rects[i, 0]
-        ry = rects[i, 1]
-        rhl = rects[i, 2]
-        rhw = rects[i, 3]
-        if (rx - x) ** 2 + (ry - y) ** 2 > (reach + math.hypot(rhl, rhw)) ** 2:
-            continue
-        ryaw = rects[i, 4]
-        rc = math.cos(ryaw)
-        rs = math.sin(ryaw)
-        separated = False
-        dx = rx - x
-        dy = ry - y
-        for axis in range(4):
-            if axis == 0:
-                axx, axy = c, s
-            elif axis == 1:
-                axx, axy = -s, c
-            elif axis == 2:
-                axx, axy = rc, rs
-            else:
-                axx, axy = -rs, rc
-            ra = hl * abs(c * axx + s * axy) + hw * abs(-s * axx + c * axy)
-            rb = rhl * abs(rc * axx + rs * axy) + rhw * abs(-rs * axx + rc * axy)
-            if abs(dx * axx + dy * axy) > ra + rb:
-                separated = True
-                break
-        if not separated:
-            hit = i
-            break
+    hit = rect_hit(rects, x, y, c, s, hl, hw)
     return z, roll, pitch, rise, wall, hit
 
 
@@ -256,3 +262,119 @@ def imu_kinematics(
     prev_pos[1, 2] = z
     prev_rot[:, :] = r
     return fx, fy, fz, gx, gy, gz
+
+
+# state vector layout of :func:`step_batch` (one row per physics step)
+T_, X, Y, Z, ROLL, PITCH, YAW, V, W, TL, TR, EL, ER, AX, AY, AZ, GX, GY, GZ, CONTACT, WATER = range(21)
+STATE_SIZE = 21
+EVENT_WALL, EVENT_OBSTACLE, EVENT_STEP, EVENT_SLOPE = 1, 2, 3, 4
+
+
+@numba.njit(cache=True, fastmath=True)
+def step_batch(
+    state: np.ndarray, aux: np.ndarray, params: np.ndarray, cmd_left: float, cmd_right: float,
+    step0: int, n: int, dt: float, normals: np.ndarray,
+    height: np.ndarray, clearance: np.ndarray, slip_layer: np.ndarray, water_layer: np.ndarray,
+    ox: float, oy: float, res: float, rects: np.ndarray, moving: np.ndarray,
+    prev_pos: np.ndarray, prev_rot: np.ndarray, rows: np.ndarray, events: np.ndarray,
+) -> tuple[int, float, float]:
+    """``n`` physics steps from ``state`` (updated in place); row k of ``rows`` is the state after step k.
+
+    ``aux`` = [slip_ou, armed, contact_x, contact_y, contact_yaw]; ``params`` = [track_accel, slip_tau,
+    slip_noise, base_slip, turn_slip, track_width, max_step, max_slope_rad, suspension_tau, length,
+    width, gravity]; ``moving[k]`` are the moving obstacles' rectangles at step k. Events (collision,
+    refusal) go to ``events`` as (kind, t, x, y). Returns (number of events, blocked s, distance m).
+    """
+    track_accel, slip_tau, slip_noise, base_slip, turn_slip, track_width = params[0], params[1], params[2], params[3], params[4], params[5]
+    max_step, max_slope, suspension_tau, length, width, gravity = params[6], params[7], params[8], params[9], params[10], params[11]
+    n_events = 0
+    blocked = 0.0
+    distance = 0.0
+    dv = track_accel * dt
+    a_filter = dt / (suspension_tau + dt) if suspension_tau > 0 else 1.0
+    for k in range(n):
+        t_new = (step0 + k + 1) * dt
+        sx, sy, sz, sroll, spitch, syaw = state[X], state[Y], state[Z], state[ROLL], state[PITCH], state[YAW]
+        left = state[TL] + min(dv, max(-dv, cmd_left - state[TL]))
+        right = state[TR] + min(dv, max(-dv, cmd_right - state[TR]))
+        floor_slip = raster_bilinear(slip_layer, ox, oy, res, sx, sy)
+        if slip_noise > 0:
+            kk = dt / slip_tau
+            aux[0] += -aux[0] * kk + slip_noise * math.sqrt(2 * kk) * normals[k]
+        slip = min(0.9, max(0.0, base_slip + floor_slip + aux[0] * (0.5 + floor_slip * 5)))
+        v = (left + right) / 2 * (1 - slip)
+        w = (right - left) / track_width * (1 - min(0.9, turn_slip + slip))
+        yaw_mid = syaw + w * dt / 2
+        horizontal = v * dt * math.cos(spitch)
+        nx = sx + horizontal * math.cos(yaw_mid)
+        ny = sy + horizontal * math.sin(yaw_mid)
+        nyaw = syaw + w * dt
+        direction = 1.0 if v > 1e-6 else (-1.0 if v < -1e-6 else 0.0)
+        enc_l = state[EL] + left * dt
+        enc_r = state[ER] + right * dt
+        contact = False
+        z, roll, pitch = sz, sroll, spitch
+        if abs(v) > 1e-9 or abs(w) > 1e-9:
+            z, roll, pitch, rise, wall, hit = evaluate_pose(
+                height, clearance, ox, oy, res, rects, nx, ny, nyaw, length, width, track_width, direction
+            )
+            if not wall and hit < 0 and moving.shape[1] > 0:
+                hit = rect_hit(moving[k], nx, ny, math.cos(nyaw), math.sin(nyaw), length / 2, width / 2)
+            kind = 0
+            if wall or hit >= 0:
+                kind = EVENT_WALL if wall else EVENT_OBSTACLE
+            elif rise > max_step:
+                kind = EVENT_STEP
+            elif abs(pitch) > max_slope or abs(roll) > max_slope:
+                kind = EVENT_SLOPE
+            if kind != 0:
+                contact = True
+                if aux[1] > 0.5:
+                    aux[1] = 0.0
+                    aux[2], aux[3], aux[4] = sx, sy, syaw
+                    events[n_events, 0] = kind
+                    events[n_events, 1] = t_new
+                    events[n_events, 2] = sx
+                    events[n_events, 3] = sy
+                    n_events += 1
+                left = 0.0
+                right = 0.0
+                enc_l = state[EL]
+                enc_r = state[ER]
+                nx, ny, nyaw, v, w = sx, sy, syaw, 0.0, 0.0
+                z, roll, pitch = sz, sroll, spitch
+        if contact:
+            blocked += dt
+        elif aux[1] < 0.5:
+            dyaw = (nyaw - aux[4] + math.pi) % (2 * math.pi) - math.pi
+            if math.hypot(nx - aux[2], ny - aux[3]) > 0.02 or abs(dyaw) > math.radians(3):
+                aux[1] = 1.0
+        fz = sz + a_filter * (z - sz)
+        froll = sroll + a_filter * (roll - sroll)
+        fpitch = spitch + a_filter * (pitch - spitch)
+        fbx, fby, fbz, gx, gy, gz = imu_kinematics(prev_pos, nx, ny, fz, prev_rot, froll, fpitch, nyaw, dt, gravity,
+                                                    step0 + k >= 1)
+        distance += math.hypot(nx - sx, ny - sy)
+        state[T_] = t_new
+        state[X] = nx
+        state[Y] = ny
+        state[Z] = fz
+        state[ROLL] = froll
+        state[PITCH] = fpitch
+        state[YAW] = math.atan2(math.sin(nyaw), math.cos(nyaw))
+        state[V] = v
+        state[W] = w
+        state[TL] = left
+        state[TR] = right
+        state[EL] = enc_l
+        state[ER] = enc_r
+        state[AX] = fbx
+        state[AY] = fby
+        state[AZ] = fbz
+        state[GX] = gx
+        state[GY] = gy
+        state[GZ] = gz
+        state[CONTACT] = 1.0 if contact else 0.0
+        state[WATER] = raster_bilinear(water_layer, ox, oy, res, nx, ny)
+        rows[k, :] = state
+    return n_events, blocked, distance

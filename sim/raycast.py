@@ -308,6 +308,7 @@ def finish_depth(
     the valid range (nan outside), in one pass. ``normal`` / ``uniform`` hold one sample per pixel."""
     h, w = inv_depth.shape
     out = np.empty((h, w), dtype=np.float32)
+    inv_q = 1.0 / quantum if quantum > 0.0 else 0.0
     k = 0
     for j in range(h):
         for i in range(w):
@@ -317,7 +318,7 @@ def finish_depth(
                 z = 1.0 / iz
                 z += normal[k] * (sigma_a + sigma_b * (z - 0.4) * (z - 0.4))
                 if quantum > 0.0:
-                    z = math.floor(z / quantum + 0.5) * quantum
+                    z = math.floor(z * inv_q + 0.5) * quantum
                 if range_min <= z <= range_max:
                     value = z
             out[j, i] = value

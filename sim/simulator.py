@@ -35,7 +35,6 @@ frame_id ``ground_truth``, for recording and evaluation; no algorithm may read i
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,8 +49,19 @@ from trenchbot.core.messages import (
     Transform3D,
 )
 from trenchbot.core.profile import RobotSpec
-from trenchbot.sim.geometry import raster_bilinear
-from trenchbot.sim.physics import MotionParams, RobotState, attitude_matrix, evaluate_pose, imu_kinematics
+from trenchbot.sim.physics import (
+    AX,
+    AZ,
+    EVENT_OBSTACLE,
+    EVENT_STEP,
+    EVENT_WALL,
+    STATE_SIZE,
+    MotionParams,
+    RobotState,
+    attitude_matrix,
+    evaluate_pose,
+    step_batch,
+)
 from trenchbot.sim.scene import Scene, build_scene
 from trenchbot.sim.sensors import (
     ASTRA_HFOV_DEG,
@@ -65,6 +75,18 @@ from trenchbot.sim.world import World, load_world
 GRAVITY = 9.80665
 
 _SCENE_CACHE: dict[str, Scene] = {}
+_NO_NORMALS = np.zeros(0)
+_NO_MOVING = np.zeros((1, 0, 7))
+_FAR_RECT = np.array([1e9, 1e9, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def _row_to_state(row: np.ndarray) -> RobotState:
+    v = row.tolist()
+    return RobotState(
+        t=v[0], x=v[1], y=v[2], z=v[3], roll=v[4], pitch=v[5], yaw=v[6], v=v[7], w=v[8], track_left=v[9],
+        track_right=v[10], enc_left=v[11], enc_right=v[12], accel=(v[13], v[14], v[15]), gyro=(v[16], v[17], v[18]),
+        contact=v[19] > 0.5, water=v[20],
+    )
 
 
 def scene_for(world: World) -> Scene:
@@ -142,22 +164,22 @@ class Simulation:
         self.stats = SimStats()
         self.step_index = 0
         self._cmd = (0.0, 0.0)
-        self._slip_ou = 0.0
-        self._armed = True  # the next contact is a new collision / refusal
-        self._contact_pose = (0.0, 0.0, 0.0)
         self._rects = np.ascontiguousarray(
             self.scene.blockers.blocking(self.motion.max_step, self.motion.top_height)
         )
         x, y, yaw = self.scene.start_pose() if start is None else self._start_from(start)
-        self.state = RobotState(t=0.0, x=x, y=y, yaw=yaw)
         z, roll, pitch, _, wall, hit = self._evaluate(x, y, yaw, 0.0, 0.0)
         if wall or hit >= 0:
             where = "a wall" if wall else self.scene.blockers.labels[hit] if hit < len(self.scene.blockers.labels) else "an obstacle"
             raise ConfigError(f"the robot's start pose ({x:.2f}, {y:.2f}) touches {where}", key_path="start")
-        self.state.z, self.state.roll, self.state.pitch = z, roll, pitch
-        self.state.accel = self._specific_force_static(roll, pitch)
-        self.history: deque[RobotState] = deque(maxlen=max(4, int(history_s * self.rate) + 1))
-        self.history.append(self.state.copy())
+        accel = self._specific_force_static(roll, pitch)
+        self._state = np.zeros(STATE_SIZE)
+        self._state[:7] = (0.0, x, y, z, roll, pitch, yaw)
+        self._state[AX:AZ + 1] = accel
+        self._aux = np.array([0.0, 1.0, 0.0, 0.0, 0.0])  # slip OU state, armed, last contact pose
+        self._history = np.zeros((max(8, int(history_s * self.rate) + 1), STATE_SIZE))
+        self._history[0] = self._state
+        self._latest: RobotState | None = None
         self._prev_pos = np.array([[x, y, z], [x, y, z]], dtype=np.float64)
         self._prev_rot = attitude_matrix(roll, pitch, yaw)
 
@@ -189,18 +211,86 @@ class Simulation:
     def advance_to(self, t: float) -> None:
         """Step the physics until the simulated time reaches ``t`` (never backwards)."""
         target = math.floor(t * self.rate + 1e-9)
-        while self.step_index < target:
-            self._step()
+        n = target - self.step_index
+        while n > 0:
+            chunk = min(n, self._history.shape[0] // 2)
+            self._run_batch(chunk)
+            n -= chunk
+
+    def _run_batch(self, n: int) -> None:
+        m = self.motion
+        normals = self.rng.standard_normal(n) if m.slip_noise > 0 else _NO_NORMALS
+        if self.scene.moving:
+            times = (self.step_index + 1 + np.arange(n)) * self.dt
+            moving = np.array([[mo.blocker(t) for mo in self.scene.moving] for t in times])
+            keep = (moving[..., 5] < m.top_height) & (moving[..., 6] > m.max_step)
+            moving[~keep] = _FAR_RECT
+        else:
+            moving = _NO_MOVING
+        params = np.array([
+            m.track_accel, m.slip_tau, m.slip_noise, m.base_slip, m.turn_slip, m.track_width, m.max_step,
+            math.radians(m.max_slope_deg), m.suspension_tau, m.length, m.width, GRAVITY,
+        ])
+        r = self.scene.raster
+        rows = np.empty((n, STATE_SIZE))
+        events = np.empty((n, 4))
+        n_events, blocked, distance = step_batch(
+            self._state, self._aux, params, self._cmd[0], self._cmd[1], self.step_index, n, self.dt, normals,
+            r.height_filled, r.clearance, r.slip, r.water, r.origin[0], r.origin[1], r.resolution, self._rects,
+            moving, self._prev_pos, self._prev_rot, rows, events,
+        )
+        cap = self._history.shape[0]
+        idx = (self.step_index + 1 + np.arange(n)) % cap
+        self._history[idx] = rows
+        self.step_index += n
+        self._latest = None
+        st = self.stats
+        st.blocked_s += blocked
+        st.distance_m += distance
+        for kind, t_ev, x_ev, y_ev in events[:n_events]:
+            if kind in (EVENT_WALL, EVENT_OBSTACLE):
+                st.collisions += 1
+                if kind == EVENT_WALL:
+                    st.wall_collisions += 1
+                else:
+                    st.obstacle_collisions += 1
+                st.collision_log.append({"t": round(float(t_ev), 3), "x": round(float(x_ev), 3), "y": round(float(y_ev), 3),
+                                         "with": "wall" if kind == EVENT_WALL else "obstacle"})
+            elif kind == EVENT_STEP:
+                st.refused_steps += 1
+            else:
+                st.refused_slopes += 1
+
+    @property
+    def state(self) -> RobotState:
+        """The ground truth now (the latest physics step)."""
+        if self._latest is None:
+            self._latest = _row_to_state(self._state)
+        return self._latest
 
     def state_at(self, t: float) -> RobotState:
         """The ground-truth state at the physics step nearest ``t`` (advancing if needed)."""
         k = round(t * self.rate)
         if k > self.step_index:
             self.advance_to(k * self.dt)
-        first = self.step_index - len(self.history) + 1
+        if k == self.step_index:
+            return self.state
+        cap = self._history.shape[0]
+        first = max(0, self.step_index - cap + 1)
         if k < first:
             raise ConfigError(f"simulator history holds t >= {first * self.dt:.3f} s, asked for t = {t:.3f} s")
-        return self.history[k - first]
+        return _row_to_state(self._history[k % cap])
+
+    def rows_at(self, times: list[float]) -> np.ndarray:
+        """Raw state rows (see ``physics.STATE_SIZE`` layout) at the physics steps nearest ``times``."""
+        ks = np.rint(np.asarray(times) * self.rate).astype(np.int64)
+        if ks.size and ks.max() > self.step_index:
+            self.advance_to(int(ks.max()) * self.dt)
+        cap = self._history.shape[0]
+        first = max(0, self.step_index - cap + 1)
+        if ks.size and ks.min() < first:
+            raise ConfigError(f"simulator history holds t >= {first * self.dt:.3f} s, asked for t = {ks.min() * self.dt:.3f} s")
+        return self._history[ks % cap]
 
     def body_pose(self, state: RobotState | None = None) -> BodyPose:
         s = state or self.state
@@ -220,96 +310,6 @@ class Simulation:
             r.height_filled, r.clearance, r.origin[0], r.origin[1], r.resolution, rects,
             x, y, yaw, self.motion.length, self.motion.width, self.motion.track_width, direction,
         )
-
-    def _step(self) -> None:
-        m = self.motion
-        dt = self.dt
-        s = self.state
-        t_new = (self.step_index + 1) * dt
-        # 1. tracks follow their commands within the acceleration limit
-        dv = m.track_accel * dt
-        left = s.track_left + min(dv, max(-dv, self._cmd[0] - s.track_left))
-        right = s.track_right + min(dv, max(-dv, self._cmd[1] - s.track_right))
-        # 2. slip
-        r = self.scene.raster
-        floor_slip = raster_bilinear(r.slip, r.origin[0], r.origin[1], r.resolution, s.x, s.y)
-        if m.slip_noise > 0:  # Ornstein-Uhlenbeck fluctuation, stronger on sand
-            k = dt / m.slip_tau
-            self._slip_ou += -self._slip_ou * k + m.slip_noise * math.sqrt(2 * k) * self.rng.standard_normal()
-        slip = min(0.9, max(0.0, m.base_slip + floor_slip + self._slip_ou * (0.5 + floor_slip * 5)))
-        v_kin = (left + right) / 2
-        w_kin = (right - left) / m.track_width
-        v = v_kin * (1 - slip)
-        w = w_kin * (1 - min(0.9, m.turn_slip + slip))
-        # 3. propose, then check
-        yaw_mid = s.yaw + w * dt / 2
-        horizontal = v * dt * math.cos(s.pitch)  # the tracks move the robot along the ground
-        nx = s.x + horizontal * math.cos(yaw_mid)
-        ny = s.y + horizontal * math.sin(yaw_mid)
-        nyaw = s.yaw + w * dt
-        direction = 1.0 if v > 1e-6 else (-1.0 if v < -1e-6 else 0.0)
-        moved = abs(v) > 1e-9 or abs(w) > 1e-9
-        enc_l, enc_r = s.enc_left + left * dt, s.enc_right + right * dt
-        contact = False
-        if moved:
-            z, roll, pitch, rise, wall, hit = self._evaluate(nx, ny, nyaw, direction, t_new)
-            limit = math.radians(m.max_slope_deg)
-            if wall or hit >= 0:
-                contact = True
-                if self._armed:
-                    self._armed = False
-                    self._contact_pose = (s.x, s.y, s.yaw)
-                    self.stats.collisions += 1
-                    kind = "wall" if wall else "obstacle"
-                    if wall:
-                        self.stats.wall_collisions += 1
-                    else:
-                        self.stats.obstacle_collisions += 1
-                    self.stats.collision_log.append({"t": round(t_new, 3), "x": round(s.x, 3), "y": round(s.y, 3), "with": kind})
-                left = right = 0.0  # the robot stops: tracks stall against the obstacle
-                enc_l, enc_r = s.enc_left, s.enc_right
-                nx, ny, nyaw, v, w = s.x, s.y, s.yaw, 0.0, 0.0
-                z, roll, pitch = s.z, s.roll, s.pitch
-            elif rise > m.max_step or abs(pitch) > limit or abs(roll) > limit:
-                if self._armed:
-                    self._armed = False
-                    self._contact_pose = (s.x, s.y, s.yaw)
-                    if rise > m.max_step:
-                        self.stats.refused_steps += 1
-                    else:
-                        self.stats.refused_slopes += 1
-                contact = True
-                left = right = 0.0
-                enc_l, enc_r = s.enc_left, s.enc_right
-                nx, ny, nyaw, v, w = s.x, s.y, s.yaw, 0.0, 0.0
-                z, roll, pitch = s.z, s.roll, s.pitch
-        else:
-            z, roll, pitch = s.z, s.roll, s.pitch
-        if contact:
-            self.stats.blocked_s += dt
-        elif not self._armed:
-            # a new contact counts once the robot has moved clear of the last one (2 cm or 3 deg)
-            cx, cy, cyaw = self._contact_pose
-            if math.hypot(nx - cx, ny - cy) > 0.02 or abs(math.remainder(nyaw - cyaw, math.tau)) > math.radians(3):
-                self._armed = True
-        # 4. suspension filter, IMU quantities from the 3D trajectory
-        a = dt / (m.suspension_tau + dt) if m.suspension_tau > 0 else 1.0
-        fz = s.z + a * (z - s.z)
-        froll = s.roll + a * (roll - s.roll)
-        fpitch = s.pitch + a * (pitch - s.pitch)
-        fbx, fby, fbz, gx, gy, gz = imu_kinematics(
-            self._prev_pos, nx, ny, fz, self._prev_rot, froll, fpitch, nyaw, dt, GRAVITY, self.step_index >= 1
-        )
-        self.stats.distance_m += math.hypot(nx - s.x, ny - s.y)
-        self.state = RobotState(
-            t=t_new, x=nx, y=ny, z=fz, roll=froll, pitch=fpitch, yaw=math.atan2(math.sin(nyaw), math.cos(nyaw)),
-            v=v, w=w, track_left=left, track_right=right, enc_left=enc_l, enc_right=enc_r,
-            accel=(fbx, fby, fbz),
-            gyro=(gx, gy, gz),
-            contact=contact, water=raster_bilinear(r.water, r.origin[0], r.origin[1], r.resolution, nx, ny),
-        )
-        self.step_index += 1
-        self.history.append(self.state)
 
     # ------------------------------------------------------------------ placing the robot
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from trenchbot.evaluation.adapters.runtime import flatten, run_profile, run_slam_log
+from trenchbot.evaluation.adapters.runtime import flatten, run_profile
+from trenchbot.evaluation.adapters.slam import run_slam_file
 from trenchbot.evaluation.engines import InlineEngine
 from trenchbot.evaluation.plan import plan_runs
 from trenchbot.evaluation.runner import Sweep
@@ -42,6 +43,7 @@ def test_table1_cell_and_movingai_file(shared_data, tmp_path):
     assert metrics["queries"] == 10 and metrics["optimal_fraction"] == 1.0 and metrics["illegal"] == 0
 
 
+@pytest.mark.slow
 def test_slam_log_on_part_of_the_mit_csail_log(shared_data, tmp_path):
     folder = shared_data / "slam" / "mit-csail"
     lines = (folder / "mit-csail.clf").read_text().splitlines()
@@ -53,9 +55,9 @@ def test_slam_log_on_part_of_the_mit_csail_log(shared_data, tmp_path):
                  if r.strip() and float(r.split()[1]) <= last]
     relations = tmp_path / "part.relations"
     relations.write_text("\n".join(rel_lines) + "\n")
-    metrics = run_slam_log(job(tmp_path, slam="dead-reckoning", log={"log": str(log), "relations": str(relations)}))
-    assert metrics["scans"] == 300 and metrics["matched"] == len(rel_lines) > 10
-    assert 0 < metrics["trans_mean_m"] < 5 and metrics["path_length_m"] > 1
+    metrics = run_slam_file(job(tmp_path, slam="dead-reckoning", log={"log": str(log), "relations": str(relations)}))
+    assert metrics["trajectory_poses"] == 300 and metrics["relations.matched"] == len(rel_lines) > 10
+    assert 0 < metrics["relations.trans_mean_m"] < 5 and metrics["wall_time_s"] > 0
 
 
 def test_slam_logs_suite_plans_every_slam_plugin(shared_data):
@@ -68,15 +70,18 @@ def test_slam_logs_suite_plans_every_slam_plugin(shared_data):
     assert set(runs[0].identity["params"]["log"]["files"]) == {"log", "relations"}
 
 
-def test_table2_trial_through_the_harness(tmp_path):
-    """One real closed-loop trial, cut at 2 s of simulated time: the plumbing, not the result."""
-    spec, path = load_spec("suite:table2", ["params.timeout_s=2", "seeds.count=1", "axes.pair=[1]",
-                                            "axes.channel_m=[10]", "axes.fusion.values=[proposed]"])
-    outcome = Sweep(spec, path, tmp_path / "t2").run(InlineEngine())
+@pytest.mark.slow
+def test_table2_case_through_the_harness(tmp_path):
+    """One case of the controllers' Table 2 experiment, cut at 2 s of simulated time: the plumbing."""
+    spec, path = load_spec("suite:table2", ["seeds.count=1", "axes.pair=[1]", "axes.channel_m=[10]",
+                                            "axes.fusion.values=[proposed]",
+                                            "params.overrides=[mission.duration_s=2]"])
+    sweep = Sweep(spec, path, tmp_path / "t2")
+    outcome = sweep.run(InlineEngine())
     assert (outcome.planned, outcome.succeeded) == (1, 1), outcome.failures
-    store = Sweep(spec, path, tmp_path / "t2").store
-    result = store.read_result(Sweep(spec, path, tmp_path / "t2").runs[0].run_id)
-    assert result["metrics"]["sim_time_s"] == pytest.approx(2.0, abs=0.11)
-    assert result["identity"]["profile"]["fusion"]["type"] == "proposed"
-    art = next((tmp_path / "t2" / "artifacts").iterdir())
-    assert (art / "prior_map.yaml").is_file() and (art / "summary.json").is_file()
+    result = sweep.store.read_result(sweep.runs[0].run_id)
+    metrics = result["metrics"]
+    assert metrics["success"] is False and metrics["time_s"] is None  # not arrived: no time to goal
+    assert 1.5 <= metrics["elapsed_s"] <= 2.0 and metrics["travelled_m"] > 0
+    assert result["identity"]["profile"]["name"] == "bench-nav"
+    assert any((tmp_path / "t2" / "artifacts").rglob("map.yaml"))

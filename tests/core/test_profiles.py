@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -23,15 +22,35 @@ def write(tmp_path: Path, name: str, text: str) -> Path:
     return path
 
 
-def cli(*args: str, env_path: Path | None = None) -> subprocess.CompletedProcess[str]:
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def cli(*args: str, env_path: Path | None = None) -> Result:
+    """Run the CLI in-process (the console script itself is exercised in test_run_cli)."""
+    import contextlib
+    import io
     import os
 
-    env = dict(os.environ)
+    from trenchbot.core.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    old = os.environ.get("TRENCHBOT_PROFILE_PATH")
     if env_path is not None:
-        env["TRENCHBOT_PROFILE_PATH"] = str(env_path)
-    return subprocess.run(
-        [sys.executable, "-m", "trenchbot.core.cli", *args], capture_output=True, text=True, env=env, timeout=120
-    )
+        os.environ["TRENCHBOT_PROFILE_PATH"] = str(env_path)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(list(args))
+    finally:
+        if env_path is not None:
+            if old is None:
+                os.environ.pop("TRENCHBOT_PROFILE_PATH", None)
+            else:
+                os.environ["TRENCHBOT_PROFILE_PATH"] = old
+    return Result(code, out.getvalue(), err.getvalue())
 
 
 def test_extends_merges_mappings_and_replaces_lists(tmp_path):

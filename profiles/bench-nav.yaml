@@ -1,12 +1,14 @@
 extends: bench
 description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end.
 devices:
+  mission: {type: mission-end}
   env: {enabled: false}
   ir: {enabled: false}
 perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
   scan-fusion: {type: scan-fusion}
+slam: {type: adaptive}
 planner:
   type: forward-astar
   params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}
@@ -20,8 +22,10 @@ fusion:
     initial_pose: [1.0, 0.0, 0.0]
 observers:
   monitor: {type: nav-monitor}
+  recorder: {type: rerun-recorder, enabled: false}
 mission:
   duration_s: 240
 shortcuts:
   world: [devices.sim.params.world]
   fusion: [fusion.type]
+  record: [observers.recorder.enabled]

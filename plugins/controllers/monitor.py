@@ -12,18 +12,21 @@ Per control cycle (each command the runtime sends) it takes the latest ground-tr
 - the clearance of the body rectangle to the trench walls and to every static and moving
   obstacle that blocks the robot (``min_clearance_m``).
 
-``collisions`` is the simulator's count. Without a simulator (the robot, a replay) it reports
+``collisions`` is the simulator's count. ``mission-end`` is a finite pseudo-device that finishes
+once the fusion policy's mission is over, so that a run with ``mission.stop_when_finished`` ends
+then instead of at ``mission.duration_s``. Without a simulator (the robot, a replay) it reports
 nothing but the pose-based distance.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
-from trenchbot.core.kinds import FusionPolicy, Observer
+from trenchbot.core.kinds import Device, FusionPolicy, Observer
 from trenchbot.core.messages import Message, Pose2D, PoseStamped, VelocityCommand
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.controllers.dwa import footprint_perimeter
@@ -122,4 +125,31 @@ class NavigationMonitor(Observer):
         return out
 
 
-PLUGINS = [NavigationMonitor]
+class MissionEnd(Device):
+    """Ends the run when the navigation mission is over (goal reached or given up): a finite source that finishes then."""
+
+    name: ClassVar[str] = "mission-end"
+    finite: ClassVar[bool] = True
+
+    class Config(PluginConfig):
+        fusion: str = Field("fusion", description="instance id of the fusion policy whose mission ends the run")
+        linger_s: float = Field(1.0, ge=0, description="keep running this long after the mission ended, s")
+
+    config: Config
+
+    def on_configure(self) -> None:
+        self._ended_at: float | None = None
+        self._now = 0.0
+
+    def read(self, until: float) -> Sequence[Message]:
+        self._now = until
+        fusion = self.context.instances.get(self.config.fusion)
+        if self._ended_at is None and getattr(fusion, "finished", False):
+            self._ended_at = until
+        return ()
+
+    def finished(self) -> bool:
+        return self._ended_at is not None and self._now - self._ended_at >= self.config.linger_s
+
+
+PLUGINS = [NavigationMonitor, MissionEnd]

@@ -52,6 +52,22 @@ def clear_disc(grid: OccupancyGrid, x: float, y: float, radius: float) -> Occupa
     return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
 
+def pad_to_include(grid: OccupancyGrid, x: float, y: float, *, margin: float) -> OccupancyGrid:
+    """``grid`` grown with unknown cells (-1) so that (x, y) lies at least ``margin`` inside it."""
+    res = grid.resolution
+    x0, y0 = grid.origin.x, grid.origin.y
+    x1, y1 = x0 + grid.width * res, y0 + grid.height * res
+    left = max(0, math.ceil((x0 - (x - margin)) / res))
+    right = max(0, math.ceil(((x + margin) - x1) / res))
+    below = max(0, math.ceil((y0 - (y - margin)) / res))
+    above = max(0, math.ceil(((y + margin) - y1) / res))
+    if not (left or right or below or above):
+        return grid
+    data = np.pad(grid.data, ((below, above), (left, right)), constant_values=-1)
+    origin = Pose2D(x0 - left * res, y0 - below * res, grid.origin.yaw)
+    return OccupancyGrid(res, origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+
+
 class NavigationConfig(PluginConfig):
     goal: tuple[float, float] | None = Field(None, description="x, y in the planning (prior map) frame, m")
     goal_tolerance: float = Field(0.15, gt=0, description="m")
@@ -256,7 +272,11 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if self.prior is not None:
             return self.prior, Pose2D()
         assert self.slam is not None
-        return self.slam.map(), self.origin
+        grid = self.slam.map()
+        if self.goal is not None:  # the goal may lie beyond what SLAM has mapped: plan through unknown cells
+            goal = self.origin.inverse().compose(Pose2D(self.goal[0], self.goal[1], 0.0))
+            grid = pad_to_include(grid, goal.x, goal.y, margin=1.5)
+        return grid, self.origin
 
     def _plan(self, pose: Pose2D, t: float, *, with_obstacles: bool = False) -> bool:
         if t < self._next_plan_at:

@@ -125,7 +125,7 @@ def severity(rule: AlarmRule, value: float) -> float:
         return 0.0
     for i in range(len(sets) - 1):
         if v < sets[i + 1]:
-            return ranks[i] + (ranks[i + 1] - ranks[i]) * (v - sets[i]) / (sets[i + 1] - sets[i])
+            return float(ranks[i] + (ranks[i + 1] - ranks[i]) * (v - sets[i]) / (sets[i + 1] - sets[i]))
     return ranks[-1]
 
 
@@ -170,11 +170,11 @@ def grade_segments(
         for name, rule in rules.items():
             if name not in rule_to_group or rule.quantity.value not in arrays:
                 continue
-            vals, _ = arrays[rule.quantity.value]
+            q_vals, _ = arrays[rule.quantity.value]
             mask = seg_of[rule.quantity.value] == k
             if not mask.any():
                 continue
-            w = _worst(vals[mask], rule.direction, cfg.statistic)
+            w = _worst(q_vals[mask], rule.direction, cfg.statistic)
             worst[name] = round(w, 4)
             rule_sev[name] = severity(rule, w)
         count = int(sum(np.count_nonzero(s == k) for s in seg_of.values()))
@@ -184,12 +184,12 @@ def grade_segments(
             groups[g] = max(sev) if sev else None
         wet_fraction = None
         if Quantity.WATER_DEPTH.value in arrays:
-            vals, chs = arrays[Quantity.WATER_DEPTH.value]
+            w_vals, w_chs = arrays[Quantity.WATER_DEPTH.value]
             in_seg = seg_of[Quantity.WATER_DEPTH.value] == k
             if in_seg.any():
-                bins = np.floor((chs[in_seg] - lo) / 0.1).astype(int)
+                bins = np.floor((w_chs[in_seg] - lo) / 0.1).astype(int)
                 seen = np.unique(bins)
-                wet = np.unique(bins[vals[in_seg] > cfg.wet_depth_m])
+                wet = np.unique(bins[w_vals[in_seg] > cfg.wet_depth_m])
                 wet_fraction = float(len(wet) / max(1, len(seen)))
                 ext = cfg.wet_extent
                 s_ext = float(np.interp(wet_fraction, [0.0, ext[0], ext[1], ext[2]], [0.0, 1.0, 2.0, 3.0]))

@@ -58,6 +58,7 @@ class MissionState(enum.StrEnum):
 
 
 CheckpointAction = Literal["stop", "capture-ir", "capture-hd", "capture-depth", "sample"]
+DEFAULT_ACTIONS: tuple[CheckpointAction, ...] = ("stop", "capture-ir", "capture-hd", "sample")
 
 
 class CheckpointSpec(BaseModel):
@@ -65,7 +66,7 @@ class CheckpointSpec(BaseModel):
 
     chainage_m: float
     name: str = ""
-    actions: list[CheckpointAction] = Field(default_factory=lambda: ["stop", "capture-ir", "capture-hd", "sample"])
+    actions: list[CheckpointAction] = Field(default_factory=lambda: list(DEFAULT_ACTIONS))
     sample_s: float = Field(5.0, ge=0)
 
 
@@ -81,9 +82,7 @@ class InspectionMission(FusionPolicy):
         start_chainage_m: float = Field(0.0, description="trench chainage of the route's first point")
         checkpoints: list[CheckpointSpec] = Field(default_factory=list)
         checkpoint_every_m: float | None = Field(None, gt=0)
-        checkpoint_actions: list[CheckpointAction] = Field(
-            default_factory=lambda: ["stop", "capture-ir", "capture-hd", "sample"]
-        )
+        checkpoint_actions: list[CheckpointAction] = Field(default_factory=lambda: list(DEFAULT_ACTIONS))
         checkpoint_sample_s: float = Field(5.0, ge=0)
         return_to_start: bool = True
         monitor: str | None = Field("monitor", description="instance id of the inspection-monitor observer")
@@ -150,10 +149,10 @@ class InspectionMission(FusionPolicy):
             if issubclass(cls, InspectionMission):
                 raise ConfigError("an inspection mission cannot delegate to another one", key_path="navigation_type")
             nav_id = f"{self.instance_id}-navigation"
-            self.nav = cls(c.navigation_params, context=self.context, instance_id=nav_id)  # type: ignore[assignment]
-            self.context.instances.setdefault(nav_id, self.nav)  # type: ignore[arg-type]
+            self.nav = cls(c.navigation_params, context=self.context, instance_id=nav_id)
+            self.context.instances.setdefault(nav_id, self.nav)
             self._own_nav = True
-            self.nav.configure()  # type: ignore[union-attr]
+            self.nav.configure()
 
     def _checkpoints(self) -> list[CheckpointSpec]:
         c = self.config
@@ -432,7 +431,7 @@ class InspectionMission(FusionPolicy):
             if isinstance(origin, Pose2D):
                 goal_pose = origin.compose(Pose2D(float(goal[0]), float(goal[1]), 0.0))
                 goal = np.array([goal_pose.x, goal_pose.y])
-            self.nav.set_goal(float(goal[0]), float(goal[1]))  # type: ignore[attr-defined]
+            self.nav.set_goal(float(goal[0]), float(goal[1]))
 
     def _close_leg(self) -> None:
         if self._leg_target is None:

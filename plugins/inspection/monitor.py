@@ -547,7 +547,7 @@ def _jsonable(obj: Any) -> Any:
 
 
 def _stamp(frame: Image | DepthImage) -> float:
-    return frame.header.stamp
+    return float(frame.header.stamp)
 
 
 def _to_standard_unit(message: GasReading) -> float | None:

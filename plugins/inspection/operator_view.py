@@ -179,13 +179,14 @@ class OperatorView(Observer):
         rec.log("status", rr.TextDocument("mission starting", media_type=rr.MediaType.MARKDOWN))
 
     def _route_points(self) -> np.ndarray:
-        assert self.monitor is not None and self.monitor.route is not None
+        assert self.monitor is not None
         route = self.monitor.route
+        assert route is not None
         mission = self.context.instances.get(self.monitor.config.mission or "")
         end = route.end_chainage if mission is not None and getattr(mission, "route", None) is route else None
         if end is None:
             end = route.start_chainage + min(route.length, 100.0)
-        return route.between(route.start_chainage, end, step=0.5)
+        return np.asarray(route.between(route.start_chainage, end, step=0.5))
 
     @staticmethod
     def _threshold_path(quantity: str, rule: str, level: str) -> str | None:

@@ -35,7 +35,8 @@ def bench_run(tmp_path_factory):
         "fusion.params.navigation_type=null",  # the built-in follower (wall centring)
         "fusion.params.length_m=22",
         "observers.view.params.serve=false",
-        "mission.duration_s=140",
+        "mission.duration_s=135",
+        "devices.imu.enabled=false",  # dead reckoning does not use it; 200 Hz of messages for nothing
     ]
     profile = load_profile("inspection", sets)
     runtime = Runtime(profile, output_dir=out)

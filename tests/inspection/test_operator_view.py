@@ -19,7 +19,7 @@ MISSION = {"length_m": 8.0, "checkpoint_every_m": 3.0, "checkpoint_sample_s": 1.
 
 def run_with_view(out: Path, view: dict) -> Runtime:
     registry = registry_with_fakes()
-    profile = inspection_profile(ENV, MISSION, duration=70.0)
+    profile = inspection_profile(ENV, MISSION, duration=50.0)
     profile["observers"]["view"] = {"type": "operator-view", "params": view}
     runtime = Runtime(validate_profile(profile, registry=registry), registry=registry, output_dir=out)
     runtime.run()

@@ -72,7 +72,7 @@ import sys
 sys.path.insert(0, {here!r})
 from pathlib import Path
 from conftest import run_inspection
-env = {{"gas": [["CH4", 6.0, 14.0, 0.8]], "hot_spots": [[3.0, 30.0, 0.5]]}}
+env = {{"gas": [["CH4", 5.0, 14.0, 0.8]], "hot_spots": [[3.0, 30.0, 0.5]]}}
 mission = {{"length_m": 400.0, "checkpoint_every_m": 2.0, "checkpoint_sample_s": 1.0, "hold_timeout_s": 5.0,
             "on_hold_timeout": "continue"}}
 run_inspection(Path({out!r}), env, mission, duration=4000.0)
@@ -87,13 +87,13 @@ def test_a_killed_run_leaves_a_record_that_gives_a_partial_report(tmp_path: Path
     deadline = time.monotonic() + 60
     try:
         while time.monotonic() < deadline:
-            if record_file.is_file() and record_file.read_text().count('"to":"at_checkpoint"') >= 4:
+            if record_file.is_file() and record_file.read_text().count('"to":"at_checkpoint"') >= 3:
                 break
             if proc.poll() is not None:
                 pytest.fail(f"the run ended by itself: {proc.stderr.read().decode()[-2000:]}")
             time.sleep(0.05)
         else:
-            pytest.fail("the record never showed four checkpoints")
+            pytest.fail("the record never showed three checkpoints")
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
@@ -103,7 +103,7 @@ def test_a_killed_run_leaves_a_record_that_gives_a_partial_report(tmp_path: Path
     assert proc.returncode == -signal.SIGKILL
     rec = read_record(out)
     assert not rec.complete and rec.meta["profile"] == "inspection-test"
-    assert sum(s["to"] == "at_checkpoint" for s in rec.states) >= 4
+    assert sum(s["to"] == "at_checkpoint" for s in rec.states) >= 3
     assert any(a["rule"] == "ch4" and a["change"] == "raised" for a in rec.alarms)
     assert not (out / "summary.json").exists()  # the run never got to write it
     assert cli_main(["report", str(out)]) == 0

@@ -288,7 +288,8 @@ def plot_metric(report: SweepReport, metric: Metric, path: Path) -> None:
     row_keys = list(dict.fromkeys(g.rows for g in report.groups))
     methods = list(dict.fromkeys(g.method for g in report.groups))
     width = 0.8 / max(1, len(methods))
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(row_keys) * max(1, len(methods)) ** 0.5 + 2), 4.0))
+    bars = len(row_keys) * max(1, len(methods))
+    fig, ax = plt.subplots(figsize=(min(16.0, max(6.0, 0.3 * bars + 2.0)), 4.5 if len(row_keys) > 6 else 4.0))
     cmap = plt.get_cmap("tab10")
     paper_drawn = False
     for i, g in enumerate(report.groups):
@@ -317,9 +318,14 @@ def plot_metric(report: SweepReport, metric: Metric, path: Path) -> None:
                     label=None if paper_drawn else "paper")
             paper_drawn = True
     ax.set_xticks(range(len(row_keys)))
-    if report.row_axes:
+    if len(report.row_axes) == 1:
+        ax.set_xlabel(_axis_title(report, report.row_axes[0]))
+        crowded = len(row_keys) > 6
+        ax.set_xticklabels([rk[0] for rk in row_keys], fontsize=7 if crowded else 8,
+                           rotation=60 if crowded else 0, ha="right" if crowded else "center")
+    elif report.row_axes:
         ax.set_xticklabels([", ".join(f"{_axis_title(report, a)}={v}" for a, v in zip(report.row_axes, rk, strict=True))
-                            for rk in row_keys], fontsize=8)
+                            for rk in row_keys], fontsize=8, rotation=30 if len(row_keys) > 4 else 0)
     else:
         ax.set_xticklabels([""])
     ax.set_ylabel(metric.title)

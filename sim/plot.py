@@ -82,7 +82,7 @@ def plot_snapshot(snap: Any, out: str | Path) -> dict[str, Any]:
     plt = _pyplot()
     from trenchbot.core.context import RuntimeContext
     from trenchbot.core.errors import TrenchbotError
-    from trenchbot.core.messages import FusedScan, LaserScan
+    from trenchbot.core.messages import Attitude, AttitudeEstimate, FusedScan, Header, LaserScan
     from trenchbot.core.plugin import PluginKind
     from trenchbot.core.registry import default_registry
 
@@ -101,9 +101,11 @@ def plot_snapshot(snap: Any, out: str | Path) -> dict[str, Any]:
             fusion = fusion_cls({}, context=ctx, instance_id="fusion")
             pseudo.setup()
             fusion.setup()
-            pitch_msgs = []
+            # the attitude an ideal filter would report at this pose (the paper's live pitch beta)
+            stamp = snap.depth.header.stamp
+            attitude = AttitudeEstimate(Header(stamp, "imu"), Attitude(snap.pose.roll, snap.pose.pitch, 0.0), 0.0)
             pseudo_scans: list[LaserScan] = []
-            for msg in [*pitch_msgs, snap.depth]:
+            for msg in [attitude, snap.depth]:
                 for o in pseudo.process(msg):
                     if isinstance(o, LaserScan):
                         pseudo_scans.append(o)

@@ -102,3 +102,18 @@ def test_dask_gives_identical_results_and_shuts_down(reference, tmp_path):
         time.sleep(0.1)
     left = workers_of(os.getpid()) - before
     assert not wait_gone(left, timeout=1), f"Dask left processes behind: {sorted(left)}"
+
+
+@pytest.mark.slow
+def test_dask_by_address_leaves_the_cluster_running(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    path, expected = reference
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None)
+    try:
+        outcome = run(path, tmp_path / "remote", DaskEngine(address=cluster.scheduler_address))
+        assert (outcome.succeeded, outcome.failed) == (8, 4)
+        assert result_files(tmp_path / "remote") == expected
+        with distributed.Client(cluster.scheduler_address, timeout=10) as client:  # still serving
+            assert sum(client.nthreads().values()) == 1
+    finally:
+        cluster.close()

@@ -8,7 +8,10 @@ Per control cycle (each command the runtime sends) it takes the latest ground-tr
 
 - adds the distance driven (``path_length_m``);
 - when the fusion policy is tracking (not detouring around an obstacle), the distance from the
-  robot to the policy's global path (``tracking_error_m`` mean, ``tracking_error_max_m``);
+  robot to the policy's global path prolonged past its ends (``tracking_error_m`` mean,
+  ``tracking_error_max_m``): the lateral error;
+- when the mission ends, the robot's true distance to the goal (``goal_error_m``): the
+  localisation error along the trench shows here;
 - the clearance of the body rectangle to the trench walls and to every static and moving
   obstacle that blocks the robot (``min_clearance_m``).
 
@@ -30,7 +33,7 @@ from trenchbot.core.kinds import Device, FusionPolicy, Observer
 from trenchbot.core.messages import Message, Pose2D, PoseStamped, VelocityCommand
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.controllers.dwa import footprint_perimeter
-from trenchbot.plugins.controllers.geometry import to_body
+from trenchbot.plugins.controllers.geometry import PathCursor, to_body
 from trenchbot.plugins.controllers.safety import rectangle_distance
 
 
@@ -59,6 +62,26 @@ class NavigationMonitor(Observer):
         self.cycles = 0
         self._sim: Any = None
         self._fusion: Any = None
+        self.goal_error: float | None = None
+        self._path_key: int | None = None
+        self._extended: np.ndarray | None = None
+
+    def _cross_track(self, path: Any, pose: Pose2D) -> float:
+        """Distance from the robot to the path, the path prolonged 10 m past both ends: lateral error only
+        (being behind or past the goal along the trench is a localisation error, reported as goal_error_m)."""
+        if self._path_key != id(path) or self._extended is None:
+            pts = np.asarray(path.points, dtype=np.float64)
+            if len(pts) >= 2:
+                head = pts[0] - pts[1]
+                tail = pts[-1] - pts[-2]
+                head = head / max(float(np.linalg.norm(head)), 1e-9)
+                tail = tail / max(float(np.linalg.norm(tail)), 1e-9)
+                pts = np.vstack((pts[0] + 10.0 * head, pts, pts[-1] + 10.0 * tail))
+            self._extended = PathCursor(pts) if len(pts) >= 2 else None
+            self._path_key = id(path)
+        if self._extended is None:
+            return 0.0
+        return float(self._extended.distance_to(np.array([[pose.x, pose.y]]))[0])
 
     def on_activate(self) -> None:
         sim_device = self.context.instances.get(self.config.sim)
@@ -81,9 +104,14 @@ class NavigationMonitor(Observer):
             self.travelled += pose.distance_to(self.last)
         self.last = pose
         fusion = self._fusion
-        cursor = getattr(fusion, "global_cursor", None)
-        if cursor is not None and getattr(fusion, "tracking_now", False) and not getattr(fusion, "finished", False):
-            self.errors.append(float(cursor.distance_to(np.array([[pose.x, pose.y]]))[0]))
+        path = getattr(fusion, "global_path", None)
+        finished = bool(getattr(fusion, "finished", False))
+        if path is not None and getattr(fusion, "tracking_now", False) and not finished:
+            self.errors.append(self._cross_track(path, pose))
+        if finished and self.goal_error is None:
+            goal = getattr(fusion, "goal", None)
+            if goal is not None:
+                self.goal_error = math.hypot(goal[0] - pose.x, goal[1] - pose.y)
         if self._sim is not None and self.cycles % self.config.clearance_every == 0:
             self.min_clearance = min(self.min_clearance, self.clearance(pose))
 
@@ -119,6 +147,8 @@ class NavigationMonitor(Observer):
             arr = np.asarray(self.errors)
             out["tracking_error_m"] = round(float(arr.mean()), 4)
             out["tracking_error_max_m"] = round(float(arr.max()), 4)
+        if self.goal_error is not None:
+            out["goal_error_m"] = round(self.goal_error, 4)
         if self._sim is not None:
             out["collisions"] = int(self._sim.stats.collisions)
             out["min_clearance_m"] = round(self.min_clearance, 4) if math.isfinite(self.min_clearance) else None

@@ -44,7 +44,7 @@ PAPER = {
 PAPER_REDUCTION = {"time_s": 17.8, "path_length_m": 6.5}
 COLUMNS = (
     "channel_m", "pair", "repeat", "fusion", "success", "time_s", "path_length_m", "collisions",
-    "min_clearance_m", "tracking_error_m", "tracking_error_max_m", "local_planner_calls", "replans",
+    "min_clearance_m", "tracking_error_m", "tracking_error_max_m", "goal_error_m", "local_planner_calls", "replans",
     "status", "wall_s", "error",
 )
 

@@ -147,3 +147,14 @@ def test_same_seed_same_trajectory():
     drive(other, 0.2, 0.25, 6.0)
     assert (other.state.x, other.state.y) != runs[0][:2]
     assert np.isfinite(runs[0]).all()
+
+
+def test_a_moving_obstacle_that_reaches_the_robot_is_a_collision():
+    world = flat_world(10.0, dynamic_obstacles=[{"type": "box", "motion": "along", "at": 5.0, "speed": -0.4,
+                                                 "size": [0.3, 0.4, 0.6]}])
+    sim = Simulation(world, seed=0)
+    drive(sim, 0.1, 0.1, 15.0)
+    assert sim.stats.obstacle_collisions >= 1
+    first = sim.stats.collision_log[0]
+    # they meet where the box (from 5 m at -0.4 m/s) reaches the robot's front (from 1.25 m at 0.1 m/s)
+    assert first["x"] + 0.25 == pytest.approx(5.0 - 0.15 - 0.4 * first["t"], abs=0.05)

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.plugin import PluginKind
 from trenchbot.plugins.inspection.mission import InspectionMission
 from trenchbot.plugins.inspection.record import read_record
 
@@ -143,3 +144,34 @@ def test_unknown_navigation_policy_is_a_config_error() -> None:
     mission = InspectionMission({"navigation_type": "no-such-policy"}, context=RuntimeContext())
     with pytest.raises((ConfigError, UnknownPluginError)):
         mission.configure()
+
+
+def test_legs_are_delegated_to_the_proposed_fusion_policy(tmp_path: Path) -> None:
+    """The mission drives each leg through the paper's fusion (plugins/controllers) by set_goal."""
+    from conftest import inspection_profile, registry_with_fakes
+    from trenchbot.core.profile import validate_profile
+    from trenchbot.core.runtime import Runtime
+
+    registry = registry_with_fakes()
+    if "proposed" not in registry.names(PluginKind.FUSION):
+        pytest.skip("the 'proposed' fusion policy is not registered")
+    mission = {"length_m": 8.0, "checkpoint_every_m": 4.0, "checkpoint_sample_s": 1.0, "hold_timeout_s": 5.0,
+               "on_hold_timeout": "continue", "navigation_type": "proposed"}
+    profile = inspection_profile({"gas": [["CH4", 5.0, 14.0, 0.8]]}, mission, duration=110.0)
+    profile["devices"]["lidar"]["params"] = {"beams": 360, "rate_hz": 10}
+    profile["slam"]["params"] = {"map_every": 2, "resolution": 0.05}
+    profile["planner"] = {"type": "forward-astar"}
+    profile["controllers"] = {"tracker": {"type": "pid-tracker"}, "dwa": {"type": "dwa"}}
+    profile["mission"]["control_rate_hz"] = 10
+    runtime = Runtime(validate_profile(profile, registry=registry), registry=registry, output_dir=tmp_path)
+    runtime.run()
+    assert states(runtime) == ["idle", "driving", "at_checkpoint", "driving", "alarm_hold", "driving", "returning",
+                               "done"]
+    stats = runtime.instances["fusion"].stats()
+    assert stats["navigation"] == "proposed" and stats["legs"] == 3
+    # a leg ends when the mission sees its target chainage or the policy reports its goal reached
+    assert all(leg["failure"] is None for leg in stats["leg_stats"]), stats["leg_stats"]
+    assert [leg["target_chainage_m"] for leg in stats["leg_stats"]] == [4.0, 8.0, 0.0]
+    assert stats["tracking_error_m"] < 0.10
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["success"] is True and summary["tracking_error_m"] == stats["tracking_error_m"]

@@ -181,7 +181,7 @@ class GridPlanner(Planner, abc.ABC):
                 inflation_radius=cfg.inflation_radius,
                 cost_scaling_factor=cfg.cost_scaling_factor,
                 occupied_threshold=cfg.occupied_threshold,
-                unknown=cfg.unknown,  # type: ignore[arg-type]
+                unknown=cfg.unknown,
                 inflate=cfg.inflate,
             )
             self._costmap_key = key

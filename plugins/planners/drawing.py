@@ -22,9 +22,9 @@ def _background(grid: OccupancyGrid, costmap: Any) -> np.ndarray:
     return image
 
 
-def _extent(grid: OccupancyGrid) -> list[float]:
+def _extent(grid: OccupancyGrid) -> tuple[float, float, float, float]:
     x0, y0 = grid.origin.x, grid.origin.y
-    return [x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution]
+    return (x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution)
 
 
 def draw_plan(grid: OccupancyGrid, costmap: Any, result: PlanResult, start: tuple[float, float],

@@ -64,7 +64,7 @@ def delete_redundant_nodes(cells: np.ndarray) -> np.ndarray:
     """Improved A* (the paper's ref. 25): of three consecutive nodes whose ends are 8-neighbours,
     delete the middle one, even where the new diagonal passes an obstacle's vertex; then drop the
     collinear nodes so that only turning points remain."""
-    pts = [tuple(int(v) for v in p) for p in np.asarray(cells, dtype=np.int64)]
+    pts = [(int(p[0]), int(p[1])) for p in np.asarray(cells, dtype=np.int64)]
     out: list[tuple[int, int]] = []
     for p in pts:
         out.append(p)

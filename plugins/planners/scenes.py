@@ -182,7 +182,7 @@ def sim_scenes(seed: int = 0) -> list[Scene]:
     scenes = []
     for index in range(3):
         world = _sim_world(index, rng)
-        sim = build_sim_scene(world)  # type: ignore[arg-type]
+        sim = build_sim_scene(world)
         grid = ground_truth_grid(sim, RESOLUTION)
         length = sim.world.main_length
         start = sim.main.to_world(1.0, 0.0)

@@ -3,7 +3,7 @@
 One kernel serves every search planner: 8-neighbour moves on a boolean obstacle grid, straight
 step 1 and diagonal sqrt(2) (times an optional per-cell cost factor), a diagonal only where both
 side cells are free (the MovingAI "no corner cutting" rule), an indexed binary heap with
-decrease-key ordered by f and then by h (ties go to the node nearer the goal), and closed nodes
+decrease-key keyed by f with ties to the node nearer the goal, and closed nodes
 that are never reopened. With the octile heuristic (consistent) that is exact A*; with
 ``heuristic=ZERO`` it is Dijkstra; ``forward=True`` and ``weighted=True`` give the paper's
 forward search (five directions nearest to the goal, F = G + (1 + r_c / R) H).
@@ -24,6 +24,9 @@ import numpy as np
 
 SQRT2 = math.sqrt(2.0)
 ZERO, OCTILE, EUCLIDEAN = 0, 1, 2
+#: heap key = g + h (1 + TIE): among equal f the node nearer the goal comes first; the shift
+#: (< 1e-9 x h) is far below the gap between distinct octile lengths on any grid we plan on
+TIE = 1e-9
 HEURISTICS = {"zero": ZERO, "octile": OCTILE, "euclidean": EUCLIDEAN}
 
 # Neighbour k is at angle k * 45 degrees in (row, col) space: (d_row, d_col) = (sin, cos).
@@ -48,19 +51,16 @@ class SearchWorkspace:
         self.n_cells = n_cells
         self.g = np.zeros(n_cells, dtype=np.float64)
         self.parent = np.zeros(n_cells, dtype=np.int32)
-        self.seen = np.zeros(n_cells, dtype=np.int32)
-        self.closed = np.zeros(n_cells, dtype=np.int32)
+        self.state = np.zeros(n_cells, dtype=np.int32)  # 2 gen: open, 2 gen + 1: closed
         self.hpos = np.zeros(n_cells, dtype=np.int32)
         self.heap_node = np.zeros(n_cells, dtype=np.int32)
         self.heap_f = np.zeros(n_cells, dtype=np.float64)
-        self.heap_h = np.zeros(n_cells, dtype=np.float64)
         self.generation = 0
 
     def next_generation(self) -> int:
         self.generation += 1
-        if self.generation >= 2**31 - 2:
-            self.seen[:] = 0
-            self.closed[:] = 0
+        if self.generation >= 2**30 - 2:
+            self.state[:] = 0
             self.generation = 1
         return self.generation
 
@@ -79,58 +79,43 @@ def workspace_for(n_cells: int) -> SearchWorkspace:
 
 
 @nb.njit(cache=True, inline="always")
-def _less(f1: float, h1: float, f2: float, h2: float) -> bool:
-    if f1 < f2 - 1e-9:
-        return True
-    if f1 > f2 + 1e-9:
-        return False
-    return h1 < h2
-
-
-@nb.njit(cache=True, inline="always")
-def _sift_up(pos, heap_node, heap_f, heap_h, hpos):  # type: ignore[no-untyped-def]
+def _sift_up(pos, heap_node, heap_f, hpos):  # type: ignore[no-untyped-def]
     node = heap_node[pos]
     f = heap_f[pos]
-    h = heap_h[pos]
     while pos > 0:
         up = (pos - 1) >> 1
-        if _less(f, h, heap_f[up], heap_h[up]):
+        if f < heap_f[up]:
             heap_node[pos] = heap_node[up]
             heap_f[pos] = heap_f[up]
-            heap_h[pos] = heap_h[up]
             hpos[heap_node[pos]] = pos
             pos = up
         else:
             break
     heap_node[pos] = node
     heap_f[pos] = f
-    heap_h[pos] = h
     hpos[node] = pos
 
 
 @nb.njit(cache=True, inline="always")
-def _sift_down(pos, size, heap_node, heap_f, heap_h, hpos):  # type: ignore[no-untyped-def]
+def _sift_down(pos, size, heap_node, heap_f, hpos):  # type: ignore[no-untyped-def]
     node = heap_node[pos]
     f = heap_f[pos]
-    h = heap_h[pos]
     while True:
         child = 2 * pos + 1
         if child >= size:
             break
         right = child + 1
-        if right < size and _less(heap_f[right], heap_h[right], heap_f[child], heap_h[child]):
+        if right < size and heap_f[right] < heap_f[child]:
             child = right
-        if _less(heap_f[child], heap_h[child], f, h):
+        if heap_f[child] < f:
             heap_node[pos] = heap_node[child]
             heap_f[pos] = heap_f[child]
-            heap_h[pos] = heap_h[child]
             hpos[heap_node[pos]] = pos
             pos = child
         else:
             break
     heap_node[pos] = node
     heap_f[pos] = f
-    heap_h[pos] = h
     hpos[node] = pos
 
 
@@ -179,12 +164,10 @@ def _search_kernel(  # type: ignore[no-untyped-def]
     dir_col,
     g,
     parent,
-    seen,
-    closed,
+    state,
     hpos,
     heap_node,
     heap_f,
-    heap_h,
     gen,
 ):
     use_factor = factor.shape[0] > 0
@@ -195,61 +178,72 @@ def _search_kernel(  # type: ignore[no-untyped-def]
     big_r = math.sqrt(float((sr - gr) ** 2 + (sc - gc) ** 2))
     if big_r <= 0.0:
         big_r = 1.0
+    open_mark = 2 * gen
+    closed_mark = 2 * gen + 1
     g[start] = 0.0
     parent[start] = -1
-    seen[start] = gen
+    state[start] = open_mark
     h0 = _heuristic(heuristic, sr, sc, gr, gc)
     if weighted:
         h0 *= 2.0
     heap_node[0] = start
-    heap_f[0] = h0
-    heap_h[0] = h0
+    heap_f[0] = h0 * (1.0 + TIE)
     hpos[start] = 0
     size = 1
     expanded = 0
-    allowed = np.ones(8, dtype=np.bool_)
+    ok = np.ones(8, dtype=np.bool_)
+    offsets = dir_row * cols + dir_col
     while size > 0:
         u = heap_node[0]
         size -= 1
         if size > 0:
             heap_node[0] = heap_node[size]
             heap_f[0] = heap_f[size]
-            heap_h[0] = heap_h[size]
             hpos[heap_node[0]] = 0
-            _sift_down(0, size, heap_node, heap_f, heap_h, hpos)
-        closed[u] = gen
+            _sift_down(0, size, heap_node, heap_f, hpos)
+        state[u] = closed_mark
         expanded += 1
         if u == goal:
             return _trace(parent, goal, cols), g[u], expanded
         ur = u // cols
         uc = u - ur * cols
         gu = g[u]
+        # which of the 8 moves are open: straight ones need the target free, diagonal ones the
+        # target and both side cells (no corner cutting); outside the grid counts as blocked
+        b_e = uc + 1 >= cols or blocked[u + 1] != 0
+        b_w = uc == 0 or blocked[u - 1] != 0
+        b_s = ur + 1 >= rows or blocked[u + cols] != 0
+        b_n = ur == 0 or blocked[u - cols] != 0
+        ok[0] = not b_e
+        ok[2] = not b_s
+        ok[4] = not b_w
+        ok[6] = not b_n
+        ok[1] = not (b_e or b_s or blocked[u + cols + 1] != 0)
+        ok[3] = not (b_s or b_w or blocked[u + cols - 1] != 0)
+        ok[5] = not (b_n or b_w or blocked[u - cols - 1] != 0)
+        ok[7] = not (b_n or b_e or blocked[u - cols + 1] != 0)
         if forward:
             theta = math.atan2(float(gr - ur), float(gc - uc))
             d0 = math.floor(theta / (math.pi / 4.0) + 0.5) % 8
             for k in range(8):
                 dist = (k - d0) % 8
-                allowed[k] = dist <= 2 or dist >= 6
+                if dist > 2 and dist < 6:
+                    ok[k] = False
         for k in range(8):
-            if forward and not allowed[k]:
+            if not ok[k]:
                 continue
             vr = ur + dir_row[k]
             vc = uc + dir_col[k]
-            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
-                continue
-            v = vr * cols + vc
-            if blocked[v]:
-                continue
+            v = u + offsets[k]
             diagonal = (k & 1) == 1
-            if diagonal and (blocked[ur * cols + vc] or blocked[vr * cols + uc]):
-                continue
-            if closed[v] == gen:
+            sv = state[v]
+            if sv == closed_mark:
                 continue
             step = SQRT2 if diagonal else 1.0
             if use_factor:
                 step *= factor[v]
             ng = gu + step
-            if seen[v] == gen:
+            if sv == open_mark:
                 if ng >= g[v] - 1e-12:
                     continue
                 g[v] = ng
@@ -258,22 +252,20 @@ def _search_kernel(  # type: ignore[no-untyped-def]
                 if weighted:
                     h *= 1.0 + math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)) / big_r
                 pos = hpos[v]
-                heap_f[pos] = ng + h
-                heap_h[pos] = h
-                _sift_up(pos, heap_node, heap_f, heap_h, hpos)
+                heap_f[pos] = ng + h * (1.0 + TIE)
+                _sift_up(pos, heap_node, heap_f, hpos)
             else:
-                seen[v] = gen
+                state[v] = open_mark
                 g[v] = ng
                 parent[v] = u
                 h = _heuristic(heuristic, vr, vc, gr, gc)
                 if weighted:
                     h *= 1.0 + math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)) / big_r
                 heap_node[size] = v
-                heap_f[size] = ng + h
-                heap_h[size] = h
+                heap_f[size] = ng + h * (1.0 + TIE)
                 hpos[v] = size
                 size += 1
-                _sift_up(size - 1, heap_node, heap_f, heap_h, hpos)
+                _sift_up(size - 1, heap_node, heap_f, hpos)
     return np.zeros((0, 2), dtype=np.int64), math.inf, expanded
 
 
@@ -305,6 +297,6 @@ def grid_search(
     t = int(goal[0]) * cols + int(goal[1])
     cells, cost, expanded = _search_kernel(
         flat, fac, rows, cols, s, t, HEURISTICS[heuristic], weighted, forward, DIR_ROW, DIR_COL,
-        ws.g, ws.parent, ws.seen, ws.closed, ws.hpos, ws.heap_node, ws.heap_f, ws.heap_h, gen,
+        ws.g, ws.parent, ws.state, ws.hpos, ws.heap_node, ws.heap_f, gen,
     )
     return SearchOutcome(len(cells) > 0, cells, float(cost), int(expanded))

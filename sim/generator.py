@@ -64,7 +64,7 @@ class GeneratorOptions(BaseModel):
     name: str | None = None
 
 
-def generate_world(options: GeneratorOptions | dict | None = None) -> World:
+def generate_world(options: GeneratorOptions | dict[str, object] | None = None) -> World:
     if options is None:
         options = GeneratorOptions()
     elif isinstance(options, dict):
@@ -117,7 +117,7 @@ def generate_world(options: GeneratorOptions | dict | None = None) -> World:
                 return at
         return None
 
-    junctions = []
+    junctions: list[Junction] = []
     for _ in range(o.junctions):
         span = straight_spans[int(rng.integers(len(straight_spans)))]
         if span[1] - span[0] < 3.0:
@@ -135,9 +135,10 @@ def generate_world(options: GeneratorOptions | dict | None = None) -> World:
         angle = float(rng.uniform(6, 18))
         ramp = float(rng.uniform(1.0, 2.5))
         plateau = float(rng.uniform(1.0, 3.0))
-        at = free_spot((2 * ramp + plateau) / 2 + 0.5)
-        if at is None:
+        spot = free_spot((2 * ramp + plateau) / 2 + 0.5)
+        if spot is None:
             continue
+        at = spot
         start = at - (2 * ramp + plateau) / 2
         floor.slopes.append(Slope(at=round(start, 2), length=round(ramp, 2), angle_deg=round(angle, 1)))
         floor.slopes.append(Slope(at=round(start + ramp + plateau, 2), length=round(ramp, 2), angle_deg=round(-angle, 1)))
@@ -165,36 +166,40 @@ def generate_world(options: GeneratorOptions | dict | None = None) -> World:
     brackets = BracketSpec(heights=[0.3, 0.6, 0.9, 1.2], depth=0.2, spacing=round(float(rng.uniform(0.8, 1.5)), 2))
 
     # ---- obstacles against the walls, one per cross-section
-    obstacles: list = []
+    obstacles: list[BoxObstacle | CylinderObstacle | PipeObstacle | DebrisObstacle] = []
     n_obs = rng.poisson(o.obstacles_per_10m * total / 10)
     for _ in range(n_obs):
         kind = str(rng.choice(["box", "cylinder", "pipe", "debris"], p=[0.35, 0.2, 0.2, 0.25]))
         side = float(rng.choice([-1, 1]))
         if kind == "box":
             size = (float(rng.uniform(0.2, 0.5)), float(rng.uniform(0.15, 0.33)), float(rng.uniform(0.12, 0.26)))
-            at = free_spot(size[0] / 2 + 0.3)
-            if at is None:
+            spot = free_spot(size[0] / 2 + 0.3)
+            if spot is None:
                 continue
+            at = spot
             obstacles.append(BoxObstacle(at=round(at, 2), offset=round(side * (half_w - size[1] / 2 - 0.02), 3),
                                          size=tuple(round(v, 3) for v in size), yaw_deg=round(float(rng.uniform(-10, 10)), 1)))
         elif kind == "cylinder":
             radius = float(rng.uniform(0.06, 0.15))
-            at = free_spot(radius + 0.3)
-            if at is None:
+            spot = free_spot(radius + 0.3)
+            if spot is None:
                 continue
+            at = spot
             obstacles.append(CylinderObstacle(at=round(at, 2), offset=round(side * (half_w - radius - 0.03), 3),
                                               radius=round(radius, 3), height=round(float(rng.uniform(0.2, 0.27)), 3)))
         elif kind == "pipe":
-            at = free_spot(0.3)
-            if at is None:
+            spot = free_spot(0.3)
+            if spot is None:
                 continue
+            at = spot
             obstacles.append(PipeObstacle(at=round(at, 2), offset=0.0, diameter=round(float(rng.uniform(0.04, 0.08)), 3),
                                           length=round(o.width - 0.04, 3), yaw_deg=90.0))
         else:
             radius = float(rng.uniform(0.1, 0.2))
-            at = free_spot(radius + 0.3)
-            if at is None:
+            spot = free_spot(radius + 0.3)
+            if spot is None:
                 continue
+            at = spot
             obstacles.append(DebrisObstacle(at=round(at, 2), offset=round(side * (half_w - radius - 0.02), 3),
                                             radius=round(radius, 3), size=round(float(rng.uniform(0.04, 0.08)), 3),
                                             count=int(rng.integers(3, 9))))
@@ -202,9 +207,10 @@ def generate_world(options: GeneratorOptions | dict | None = None) -> World:
     hanging: list[HangingCable] = []
     n_hang = rng.poisson(o.hanging_per_10m * total / 10)
     for _ in range(n_hang):
-        at = free_spot(0.6)
-        if at is None:
+        spot = free_spot(0.6)
+        if spot is None:
             continue
+        at = spot
         if rng.uniform() < 0.5:
             hanging.append(HangingCable(at=round(at, 2), height=round(float(rng.uniform(0.38, 0.7)), 3),
                                         sag=round(float(rng.uniform(0.05, 0.3)), 3), direction="across",
@@ -233,9 +239,10 @@ def generate_world(options: GeneratorOptions | dict | None = None) -> World:
     water = []
     for _ in range(o.water_pools):
         length = float(rng.uniform(0.5, 2.0))
-        at = free_spot(length / 2 + 0.2, margin=2.0)
-        if at is None:
+        spot = free_spot(length / 2 + 0.2, margin=2.0)
+        if spot is None:
             continue
+        at = spot
         water.append(WaterPool(start=round(at - length / 2, 2), end=round(at + length / 2, 2),
                                depth=round(float(rng.uniform(0.01, 0.05)), 3)))
 

@@ -57,7 +57,7 @@ class Junction(_Strict):
 class TrenchLayout(_Strict):
     width: float = Field(1.2, gt=0, description="wall to wall, m")
     depth: float = Field(1.5, gt=0, description="floor to cover, m")
-    sections: list[Section] = Field(default_factory=lambda: [StraightSection(length=30.0)])
+    sections: list[Section] = Field(default_factory=lambda: [StraightSection(length=30.0)])  # type: ignore[arg-type]
     junctions: list[Junction] = Field(default_factory=list)
     end_walls: bool = Field(True, description="close both ends of every channel with a wall")
 
@@ -261,7 +261,7 @@ def _gas_background() -> dict[str, float]:
 
 
 class GasSpec(_Strict):
-    background: dict[Species, float] = Field(default_factory=_gas_background)
+    background: dict[Species, float] = Field(default_factory=_gas_background)  # type: ignore[arg-type]
     sources: list[GasSource] = Field(default_factory=list)
 
 
@@ -363,8 +363,8 @@ def check_geometry(world: World, source: str | None = None) -> None:
             fail(f"trench.junctions.{i}.at", f"branch opening at {j.at} m does not fit the {main_len:g} m trench")
     if len(t.junctions) > 1:
         for i, a in enumerate(t.junctions):
-            for k, b in enumerate(t.junctions[i + 1 :], start=i + 1):
-                if a.side == b.side and abs(a.at - b.at) < (a.width + b.width) / 2 + 0.2:
+            for k, other in enumerate(t.junctions[i + 1 :], start=i + 1):
+                if a.side == other.side and abs(a.at - other.at) < (a.width + other.width) / 2 + 0.2:
                     fail(f"trench.junctions.{k}.at", f"branch overlaps junction {i} on the same side")
 
     def check_channel(key: str, channel: int) -> bool:
@@ -383,40 +383,42 @@ def check_geometry(world: World, source: str | None = None) -> None:
         if abs(offset) + half_extent > half + 1e-9:
             fail(f"{key}.offset", f"offset {offset} m (half extent {half_extent:g}) is outside the {2 * half:g} m wide channel")
 
-    b = world.brackets
-    if b.enabled:
-        for c in b.channels:
+    br = world.brackets
+    if br.enabled:
+        for c in br.channels:
             if c >= n_channels:
                 fail("brackets.channels", f"no channel {c} (this world has {n_channels})")
-            if b.depth >= world.channel_width(c) / 2:
-                fail("brackets.depth", f"a {b.depth} m arm reaches past the centre of the {world.channel_width(c)} m channel")
-        for i, h in enumerate(b.heights):
+            if br.depth >= world.channel_width(c) / 2:
+                fail("brackets.depth", f"a {br.depth} m arm reaches past the centre of the {world.channel_width(c)} m channel")
+        for i, h in enumerate(br.heights):
             if not 0 < h < t.depth:
                 fail(f"brackets.heights.{i}", f"bracket at {h} m is outside the trench (floor 0, cover {t.depth} m)")
-        if b.start > main_len:
-            fail("brackets.start", f"first bracket at {b.start} m is past the end of the trench")
-        if b.cables_per_arm * b.cable_diameter > b.depth:
-            fail("brackets.cables_per_arm", f"{b.cables_per_arm} cables of {b.cable_diameter} m do not fit on a {b.depth} m arm")
+        if br.start > main_len:
+            fail("brackets.start", f"first bracket at {br.start} m is past the end of the trench")
+        if br.cables_per_arm * br.cable_diameter > br.depth:
+            fail("brackets.cables_per_arm", f"{br.cables_per_arm} cables of {br.cable_diameter} m do not fit on a {br.depth} m arm")
 
-    for section_name, items in (
+    located: list[tuple[str, list[Slope] | list[Step] | list[Pit] | list[Bump]]] = [
         ("floor.slopes", world.floor.slopes),
         ("floor.steps", world.floor.steps),
         ("floor.pits", world.floor.pits),
         ("floor.bumps", world.floor.bumps),
-    ):
-        for i, item in enumerate(items):
-            check_at(f"{section_name}.{i}", item.channel, item.at)
-            if hasattr(item, "offset"):
-                check_offset(f"{section_name}.{i}", item.channel, item.offset)
+    ]
+    for section_name, features in located:
+        for i, feature in enumerate(features):
+            check_at(f"{section_name}.{i}", feature.channel, feature.at)
+            if isinstance(feature, Pit | Bump):
+                check_offset(f"{section_name}.{i}", feature.channel, feature.offset)
     for i, s in enumerate(world.floor.slopes):
         if s.at + s.length > world.channel_length(s.channel) + 1e-9:
             fail(f"floor.slopes.{i}.length", "the slope runs past the end of its channel")
-    for name, items in (("floor.sand", world.floor.sand), ("water", world.water)):
-        for i, item in enumerate(items):
-            check_channel(f"{name}.{i}", item.channel)
-            if item.end <= item.start:
-                fail(f"{name}.{i}.end", f"end {item.end} m is not after start {item.start} m")
-            if item.end > world.channel_length(item.channel) + 1e-9:
+    spans: list[tuple[str, list[SandPatch] | list[WaterPool]]] = [("floor.sand", world.floor.sand), ("water", world.water)]
+    for name, patches in spans:
+        for i, patch in enumerate(patches):
+            check_channel(f"{name}.{i}", patch.channel)
+            if patch.end <= patch.start:
+                fail(f"{name}.{i}.end", f"end {patch.end} m is not after start {patch.start} m")
+            if patch.end > world.channel_length(patch.channel) + 1e-9:
                 fail(f"{name}.{i}.end", "past the end of its channel")
 
     for i, cable in enumerate(world.hanging_cables):

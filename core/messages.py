@@ -125,6 +125,10 @@ class Transform3D:
 
 # --------------------------------------------------------------------------- header
 
+#: Frame id of ground-truth poses (simulator, evaluation). The runtime delivers messages in this
+#: frame to observers only: no perception, SLAM or navigation plugin ever sees them.
+GROUND_TRUTH_FRAME = "ground_truth"
+
 
 @dataclass(slots=True, frozen=True)
 class Header:
@@ -497,6 +501,11 @@ Message = (
     | WaterLevelReading
     | ObstacleList
 )
+
+
+def is_ground_truth(message: Message) -> bool:
+    header = getattr(message, "header", None)
+    return header is not None and header.frame_id == GROUND_TRUTH_FRAME
 
 
 def stamp_of(message: Message) -> float:

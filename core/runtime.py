@@ -50,6 +50,7 @@ from trenchbot.core.messages import (
     TrackCommand,
     VelocityCommand,
     WheelOdometry,
+    is_ground_truth,
     stamp_of,
 )
 from trenchbot.core.plugin import LifecycleState, Plugin
@@ -409,6 +410,8 @@ class Runtime:
         self._counts[source] += 1
         if self._bus is not None:
             self._bus.publish(source, message)
+        if is_ground_truth(message):
+            return  # evaluation only: observers see it, no algorithm does
         for index, (iid, stage) in enumerate(self.perception):
             if index <= after or not isinstance(message, stage.inputs):
                 continue

@@ -21,6 +21,7 @@ from trenchbot.core.errors import DeviceError
 from trenchbot.core.kinds import Actuator, Device
 from trenchbot.core.messages import (
     GAS_UNITS,
+    GROUND_TRUTH_FRAME,
     Attitude,
     CameraIntrinsics,
     DepthImage,
@@ -103,7 +104,7 @@ class TrenchSim(Device):
             stamp = self._gt_n / rate
             s = self.sim.state_at(stamp)
             out.append(
-                PoseStamped(Header(stamp, "ground_truth"), Pose2D(s.x, s.y, s.yaw), Attitude(s.roll, s.pitch, s.yaw), s.z)
+                PoseStamped(Header(stamp, GROUND_TRUTH_FRAME), Pose2D(s.x, s.y, s.yaw), Attitude(s.roll, s.pitch, s.yaw), s.z)
             )
         return out
 

@@ -110,7 +110,7 @@ def plot_snapshot(snap: Any, out: str | Path) -> dict[str, Any]:
                     if isinstance(o, LaserScan):
                         pseudo_scans.append(o)
             fused: list[FusedScan] = []
-            for msg in [snap.scan, *pseudo_scans]:
+            for msg in [*pseudo_scans, snap.scan]:  # the pseudo scan must exist before the LIDAR scan is fused
                 for o in fusion.process(msg):
                     if isinstance(o, FusedScan):
                         fused.append(o)

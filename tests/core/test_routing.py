@@ -108,3 +108,47 @@ def test_slam_gets_scans_of_the_last_stage_that_feeds_it(register_plugin, make_r
     assert runtime.run().status == "completed"
     assert runtime.instances["slam"].seen == ["LaserScan"] * 10
     assert runtime.latest_scan.header.frame_id == "laser_corrected"
+
+
+def test_ground_truth_reaches_observers_only(register_plugin, make_runtime):
+    from trenchbot.core.kinds import Device, Observer
+    from trenchbot.core.messages import GROUND_TRUTH_FRAME
+
+    class Truth(Device):
+        """Publishes a ground-truth pose every read."""
+
+        name: ClassVar[str] = "truth"
+
+        def read(self, until):
+            return [PoseStamped(Header(until, GROUND_TRUTH_FRAME), Pose2D(1.0, 2.0))]
+
+    class Spy(Observer):
+        """Collects ground-truth poses."""
+
+        name: ClassVar[str] = "spy"
+
+        def on_configure(self):
+            self.truth = 0
+
+        def on_message(self, source, message):
+            self.truth += source == "gt"
+
+    class Everything(Counter):
+        """Records every non-scan message it is handed."""
+
+        name: ClassVar[str] = "everything"
+
+        def add_message(self, message):
+            self.seen.append(type(message).__name__)
+
+    register_plugin(Truth, Spy, Everything)
+    runtime = make_runtime({
+        "name": "gt",
+        "devices": {"gt": {"type": "truth"}},
+        "slam": {"type": "everything"},
+        "observers": {"spy": {"type": "spy"}},
+        "mission": {"duration_s": 1.0},
+    })
+    assert runtime.run().status == "completed"
+    assert runtime.instances["spy"].truth == 10
+    assert runtime.instances["slam"].seen == []

@@ -49,6 +49,13 @@ from trenchbot.plugins.slam.scan_matching import (
 )
 
 
+def _yaw_only(attitude: np.ndarray) -> np.ndarray:
+    """The level attitude with the same heading (reference for an absolute tilt test)."""
+    yaw = math.atan2(attitude[1, 0], attitude[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 class EngineConfig(PluginConfig):
     """Parameters of the engine; the SLAM plugins expose them as their Config."""
 
@@ -57,6 +64,8 @@ class EngineConfig(PluginConfig):
     theta_deg: float | None = Field(5.0, gt=0, description="AAE threshold (deg); null = tilt test off")
     tau_m: float = Field(0.2, gt=0, description="ATE_trans threshold / fixed keyframe spacing (m)")
     k_failures: int = Field(10, ge=1, description="consecutive failures before the degraded state")
+    aae_reference: Literal["keyframe", "level"] = Field(
+        "keyframe", description="tilt relative to the keyframe's attitude (paper) or to level (gravity)")
     aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
     keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
     use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
@@ -79,6 +88,8 @@ class EngineConfig(PluginConfig):
     recover_window_xy: float = Field(0.5, gt=0)
     recover_window_yaw_deg: float = Field(15.0, gt=0)
     max_correction_m: float = Field(1.0, gt=0, description="larger ICP corrections of the prediction = failure")
+    correction_growth_per_m: float = Field(
+        0.05, ge=0, description="allowed extra correction per metre travelled since the last registered scan")
     # motion model (1 sigma)
     odom_sigma_xy: float = Field(0.05, gt=0, description="m")
     odom_sigma_xy_per_m: float = Field(0.1, ge=0)
@@ -181,6 +192,7 @@ class GraphSlamEngine:
         self._failures = 0
         self._degraded = False
         self._travelled = 0.0
+        self._unregistered_travel = 0.0
         self._loop_fields: dict[int, tuple[LikelihoodField, PointSubmap]] = {}
         self._pending_loops = 0
         self._since_opt = 0
@@ -188,6 +200,7 @@ class GraphSlamEngine:
         self.loop_log: list[tuple[Any, ...]] = []
         self.debug: list[dict[str, Any]] | None = None
         self._recovered = False
+        self._last_aae = float("nan")
 
     # ------------------------------------------------------------------ inputs
 
@@ -281,7 +294,8 @@ class GraphSlamEngine:
             if result.inlier_fraction < cfg.recover_below:
                 result = self._recover(pts, predicted, prior_info, result)
             correction = math.hypot(*(result.pose[:2] - predicted[:2]))
-            if result.inlier_fraction < cfg.min_inlier_fraction or correction > cfg.max_correction_m:
+            allowed = cfg.max_correction_m + cfg.correction_growth_per_m * self._unregistered_travel
+            if result.inlier_fraction < cfg.min_inlier_fraction or correction > allowed:
                 status = "failed"
             else:
                 pose = result.pose
@@ -296,6 +310,7 @@ class GraphSlamEngine:
                 self.stats.degraded_scans += 1
         else:
             self.stats.registered += 1
+            self._unregistered_travel = 0.0
             self._failures = 0
             self._degraded = False
         kf = self.keyframes[-1]
@@ -312,10 +327,12 @@ class GraphSlamEngine:
         elif status == "failed" and cfg.policy == "fixed" and result is None and pts.shape[0] >= 10:
             make_kf = False
         self._travelled += math.hypot(delta[0], delta[1])
+        if status != "registered":
+            self._unregistered_travel += math.hypot(delta[0], delta[1])
         quality = result.inlier_fraction if result is not None else float("nan")
         if self.debug is not None:
             self.debug.append({"scan": len(self.scans), "pred": predicted, "pose": pose, "status": status,
-                               "inliers": quality, "recovered": self._recovered})
+                               "inliers": quality, "recovered": self._recovered, "aae": self._last_aae})
         if make_kf:
             self._new_keyframe(scan, pts, t, pose, odom, result)
             self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
@@ -364,9 +381,12 @@ class GraphSlamEngine:
                 self.stats.notes.append("no IMU in the data: the tilt (AAE) test is skipped")
             return False
         ref = self.keyframes[-1].attitude
+        if cfg.aae_reference == "level":
+            ref = _yaw_only(attitude)
         if ref is None:
             return False
         aae = tilt_angle(ref, attitude) if cfg.aae_mode == "tilt" else rotation_angle(ref, attitude)
+        self._last_aae = aae
         return aae >= math.radians(cfg.theta_deg)
 
     def _constant_velocity(self, t: float) -> np.ndarray | None:

@@ -224,6 +224,11 @@ def summary_markdown(report: SweepReport, plot_names: dict[str, str] | None = No
         f"- task: `{spec.task}`" + (f", base profile `{spec.profile}`" if spec.profile else ""),
         "- statistics per group over every finished run (seeds and pooled axes): mean, std (ddof 1), median, "
         "95 % confidence interval of the mean (Student t)",
+    ]
+    sources = sorted({ref.source for ref in spec.paper if ref.source})
+    if sources:
+        lines.append(f"- reference numbers (column 'paper'): {'; '.join(sources)}")
+    lines += [
         "",
         "## Runs per group",
         "",

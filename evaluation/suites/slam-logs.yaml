@@ -20,4 +20,4 @@ metrics:
   - {name: wall_time_s, label: wall time for the log, unit: s, better: lower}
 report: {method: slam, rows: [log]}
 paper:  # Hess et al. 2016 (Cartographer), Table II, MIT CSAIL; not our method but the bar to beat
-  - {where: {log: mit-csail}, values: {relations.trans_mean_m: 0.0319, relations.rot_mean_deg: 0.369}}
+  - {where: {log: mit-csail}, values: {relations.trans_mean_m: 0.0319, relations.rot_mean_deg: 0.369}, source: "Hess et al. 2016 (Cartographer), Table II: the bar, not the paper's method"}

@@ -27,15 +27,15 @@ metrics:
   - {name: found, label: path found (share), better: higher}
 report: {method: planner, rows: [scene]}
 paper:  # Jia et al. 2022, Table 1; risk low = 0, high = 1
-  - {where: {planner: forward-astar, scene: 1}, values: {time_ms: 11.78, inflections: 3, high_risk: 0}}
-  - {where: {planner: forward-astar, scene: 2}, values: {time_ms: 12.12, inflections: 3, high_risk: 0}}
-  - {where: {planner: forward-astar, scene: 3}, values: {time_ms: 12.45, inflections: 4, high_risk: 0}}
-  - {where: {planner: improved-astar, scene: 1}, values: {time_ms: 13.57, inflections: 5, high_risk: 1}}
-  - {where: {planner: improved-astar, scene: 2}, values: {time_ms: 13.56, inflections: 6, high_risk: 1}}
-  - {where: {planner: improved-astar, scene: 3}, values: {time_ms: 15.01, inflections: 5, high_risk: 1}}
-  - {where: {planner: rrt, scene: 1}, values: {time_ms: 6.28, inflections: 11, high_risk: 1}}
-  - {where: {planner: rrt, scene: 2}, values: {time_ms: 6.96, inflections: 9, high_risk: 1}}
-  - {where: {planner: rrt, scene: 3}, values: {time_ms: 8.45, inflections: 16, high_risk: 1}}
-  - {where: {planner: dijkstra, scene: 1}, values: {time_ms: 14.28, inflections: 7, high_risk: 1}}
-  - {where: {planner: dijkstra, scene: 2}, values: {time_ms: 14.75, inflections: 8, high_risk: 1}}
-  - {where: {planner: dijkstra, scene: 3}, values: {time_ms: 15.46, inflections: 6, high_risk: 1}}
+  - {where: {planner: forward-astar, scene: 1}, values: {time_ms: 11.78, inflections: 3, high_risk: 0}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: forward-astar, scene: 2}, values: {time_ms: 12.12, inflections: 3, high_risk: 0}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: forward-astar, scene: 3}, values: {time_ms: 12.45, inflections: 4, high_risk: 0}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: improved-astar, scene: 1}, values: {time_ms: 13.57, inflections: 5, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: improved-astar, scene: 2}, values: {time_ms: 13.56, inflections: 6, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: improved-astar, scene: 3}, values: {time_ms: 15.01, inflections: 5, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: rrt, scene: 1}, values: {time_ms: 6.28, inflections: 11, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: rrt, scene: 2}, values: {time_ms: 6.96, inflections: 9, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: rrt, scene: 3}, values: {time_ms: 8.45, inflections: 16, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: dijkstra, scene: 1}, values: {time_ms: 14.28, inflections: 7, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: dijkstra, scene: 2}, values: {time_ms: 14.75, inflections: 8, high_risk: 1}, source: "Jia et al. 2022, Table 1"}
+  - {where: {planner: dijkstra, scene: 3}, values: {time_ms: 15.46, inflections: 6, high_risk: 1}, source: "Jia et al. 2022, Table 1"}

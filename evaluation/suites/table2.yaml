@@ -31,9 +31,9 @@ metrics:
   - {name: replans, label: replans, better: lower}
 report: {method: fusion, rows: [channel_m]}
 paper:  # Jia et al. 2022, Table 2 (on site)
-  - {where: {fusion: traditional, channel_m: 10}, values: {time_s: 79.4, path_length_m: 12.2}}
-  - {where: {fusion: traditional, channel_m: 20}, values: {time_s: 164.3, path_length_m: 24.6}}
-  - {where: {fusion: traditional, channel_m: 30}, values: {time_s: 240.7, path_length_m: 35.7}}
-  - {where: {fusion: proposed, channel_m: 10}, values: {time_s: 61.2, path_length_m: 11.4}}
-  - {where: {fusion: proposed, channel_m: 20}, values: {time_s: 131.6, path_length_m: 21.8}}
-  - {where: {fusion: proposed, channel_m: 30}, values: {time_s: 197.8, path_length_m: 32.7}}
+  - {where: {fusion: traditional, channel_m: 10}, values: {time_s: 79.4, path_length_m: 12.2}, source: "Jia et al. 2022, Table 2 (on site)"}
+  - {where: {fusion: traditional, channel_m: 20}, values: {time_s: 164.3, path_length_m: 24.6}, source: "Jia et al. 2022, Table 2 (on site)"}
+  - {where: {fusion: traditional, channel_m: 30}, values: {time_s: 240.7, path_length_m: 35.7}, source: "Jia et al. 2022, Table 2 (on site)"}
+  - {where: {fusion: proposed, channel_m: 10}, values: {time_s: 61.2, path_length_m: 11.4}, source: "Jia et al. 2022, Table 2 (on site)"}
+  - {where: {fusion: proposed, channel_m: 20}, values: {time_s: 131.6, path_length_m: 21.8}, source: "Jia et al. 2022, Table 2 (on site)"}
+  - {where: {fusion: proposed, channel_m: 30}, values: {time_s: 197.8, path_length_m: 32.7}, source: "Jia et al. 2022, Table 2 (on site)"}

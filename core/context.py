@@ -51,6 +51,15 @@ class RuntimeContext:
         self.log = logging.getLogger("trenchbot")
         self.shared: dict[str, Any] = {}
         self.outbox: list[tuple[str, Message]] = []
+        self.stop_reason: str | None = None
+
+    def request_stop(self, reason: str) -> None:
+        """End the run after the current tick (a mission that is done, a log that ended).
+
+        The first reason given is kept and reported in the summary as ``stop_reason``.
+        """
+        if self.stop_reason is None:
+            self.stop_reason = reason
 
     def publish(self, source: str, message: Message) -> None:
         """Hand a diagnostic message (a global path, DWA candidates...) to the run's observers.

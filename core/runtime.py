@@ -297,6 +297,8 @@ class Runtime:
             self.summary.status = "running"
             self._loop(duration, progress)
             self.summary.status = "stopped" if self._stop_requested else "completed"
+            if self.context.stop_reason is not None:
+                self.summary.extra["stop_reason"] = self.context.stop_reason
         except KeyboardInterrupt:
             self.summary.status = "interrupted"
             self.summary.error = "interrupted (Ctrl-C)"
@@ -358,7 +360,7 @@ class Runtime:
         dt = 1.0 / self.profile.mission.control_rate_hz
         start = self.clock.now()
         tick = 0
-        while not self._stop_requested:
+        while not self._stop_requested and self.context.stop_reason is None:
             t = start + (tick + 1) * dt
             if t - start > duration + 1e-9:
                 break

@@ -5,7 +5,7 @@ description: >-
   operator view served on localhost, DIR/report.html at the end. Run from the repository root
   (the world is a file of the inspection package) or set devices.sim.params.world.
 devices:
-  sim: {type: trench-sim, params: {world: plugins/inspection/worlds/inspection-30.yaml}}
+  sim: {type: trench-sim, params: {world: inspection-30}}
   depth: {type: fake-depth, params: {sim: sim, rate_hz: 2}}   # places IR hot spots (2 Hz, with the IR)
 planner: {type: forward-astar}
 controllers:

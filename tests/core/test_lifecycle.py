@@ -268,3 +268,24 @@ def test_plugin_reports_are_merged_into_the_summary(make_runtime, register_plugi
     assert summary.as_dict()["collisions"] == 0
     written = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert written["last_read"] == pytest.approx(1.0)
+
+
+def test_a_plugin_can_end_the_run(make_runtime, register_plugin):
+    class Finisher(Device):
+        """Ends the run at 0.3 s."""
+
+        name: ClassVar[str] = "finisher"
+
+        def read(self, until):
+            if until >= 0.3:
+                self.context.request_stop("mission done")
+            return []
+
+    register_plugin(Finisher)
+    prof = profile()
+    prof["devices"]["fin"] = {"type": "finisher"}
+    summary = make_runtime(prof).run()
+    assert summary.status == "completed"
+    assert summary.as_dict()["stop_reason"] == "mission done"
+    assert summary.sim_time_s == pytest.approx(0.3)
+    assert "wheels:stop" in EVENTS

@@ -1,6 +1,6 @@
 """The inspection mission in the simulated trench: alarms at the right chainage, hold, do-not-enter, report.
 
-World: ``plugins/inspection/worlds/inspection-30.yaml`` (the bench's straight 30 m channel with a hot
+World: ``sim/worlds/inspection-30.yaml`` (the bench's straight 30 m channel with a hot
 cable joint, a CH4 leak and a water pool). Expected chainages are computed from the world file.
 The track slip on on-the-spot turns is switched off here: the bench's SLAM is still dead reckoning,
 whose heading after the turn for the way back is off by tens of degrees with slip (see
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-WORLD = Path(__file__).resolve().parents[2] / "plugins" / "inspection" / "worlds" / "inspection-30.yaml"
+WORLD = Path(__file__).resolve().parents[2] / "sim" / "worlds" / "inspection-30.yaml"
 sim_world = pytest.importorskip("trenchbot.sim.world", reason="the simulator (trenchbot.sim) is not available")
 
 pytestmark = pytest.mark.slow

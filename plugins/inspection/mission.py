@@ -221,6 +221,8 @@ class InspectionMission(FusionPolicy):
             self.monitor.log_state(self._t, old.value, new.value, reason, self._chainage)
         if new in (MissionState.DONE, MissionState.ABORTED):
             self._finished = self._t
+            if self.state is LifecycleState.ACTIVE:
+                self.context.request_stop(f"inspection mission {new.value}: {reason}")
 
     @property
     def leg_state(self) -> MissionState:

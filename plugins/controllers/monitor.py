@@ -64,7 +64,7 @@ class NavigationMonitor(Observer):
         self._fusion: Any = None
         self.goal_error: float | None = None
         self._path_key: int | None = None
-        self._extended: np.ndarray | None = None
+        self._extended: PathCursor | None = None
 
     def _cross_track(self, path: Any, pose: Pose2D) -> float:
         """Distance from the robot to the path, the path prolonged 10 m past both ends: lateral error only

@@ -89,7 +89,7 @@ def make_cases(
         for pair in range(pairs):
             rng = np.random.default_rng([seed, length, pair])
             start = (round(float(rng.uniform(0.6, 1.0)), 3), round(float(rng.uniform(-0.1, 0.1)), 3))
-            goal = (round(float(length - rng.uniform(0.6, 1.0)), 3), round(float(rng.uniform(-0.1, 0.1)), 3))
+            goal = (round(float(length - rng.uniform(1.2, 1.8)), 3), round(float(rng.uniform(-0.1, 0.1)), 3))
             obstacle = _obstacle(rng, pair, start[0], goal[0])
             duration = 3.0 * (goal[0] - start[0]) / 0.2 + 60.0
             for repeat in range(repeats):
@@ -237,7 +237,7 @@ def write_csv(rows: Iterable[dict[str, Any]], path: Path) -> None:
 
 def _mean(values: list[float]) -> float:
     good = [v for v in values if v is not None and math.isfinite(v)]
-    return float(np.mean(good)) if good else math.nan
+    return float(np.mean(np.asarray(good, dtype=float))) if good else math.nan
 
 
 def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:

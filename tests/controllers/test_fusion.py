@@ -21,8 +21,8 @@ def test_free_corridor_reaches_the_goal_on_the_path(fusion: str) -> None:
     nav = summary["navigation"]
     assert nav["success"], nav
     assert summary["success"] is True
-    assert nav["time_s"] == pytest.approx(6.0 / 0.2, rel=0.15)  # cruise speed 0.2 m/s
-    assert truth["travelled"] == pytest.approx(6.0, abs=0.3)
+    assert nav["time_s"] == pytest.approx(4.0 / 0.2, rel=0.15)  # cruise speed 0.2 m/s
+    assert truth["travelled"] == pytest.approx(4.0, abs=0.3)
     assert nav["tracking_error_max_m"] < 0.05
     assert truth["min_clearance"] > 0.2
     assert nav["replans"] == 0

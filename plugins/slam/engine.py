@@ -68,6 +68,9 @@ class EngineConfig(PluginConfig):
         "keyframe", description="tilt relative to the keyframe's attitude (paper) or to level (gravity)")
     aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
     keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
+    floor_filter: bool = Field(True, description="drop returns where the IMU-tilted scan plane meets the floor")
+    lidar_height: float = Field(0.16, gt=0, description="lidar height above the floor (m), for floor_filter")
+    floor_margin: float = Field(0.8, gt=0, le=1.0)
     use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
     use_odometry: bool = Field(True, description="use wheel odometry for prediction and odometry factors")
     # front end
@@ -156,6 +159,7 @@ class EngineStats:
     degraded_spells: int = 0
     degraded_scans: int = 0
     recoveries: int = 0
+    floor_points: int = 0
     second_hypotheses: int = 0
     loops_degenerate: int = 0
     loops_inconsistent: int = 0
@@ -258,6 +262,8 @@ class GraphSlamEngine:
         start = time.perf_counter()
         cfg = self.config
         t = float(scan.header.stamp)
+        if cfg.floor_filter and self.imu_active:
+            scan = self._drop_floor_hits(scan)
         pts = scan_points(scan, min_range=cfg.min_range, max_range=cfg.max_range)
         if cfg.scan_voxel > 0:
             pts = voxel_filter(pts, cfg.scan_voxel)
@@ -365,6 +371,28 @@ class GraphSlamEngine:
         second = self._icp(pts, self._submap, guess, predicted, prior_info * 0.01)
         self._recovered = second.inlier_fraction > first.inlier_fraction
         return second if self._recovered else first
+
+    def _drop_floor_hits(self, scan: LaserScan) -> LaserScan:
+        """A copy of ``scan`` without the beams that a tilted scan plane sends into a level floor.
+
+        With the IMU attitude R, a beam at bearing a has elevation e = (R d)_z; if e < 0 it meets a
+        floor ``lidar_height`` below the lidar at h / -e. Returns at or beyond ``floor_margin`` of that
+        distance are floor, not wall: they are what shortens the map on rough ground.
+        """
+        cfg = self.config
+        r = self.imu.attitude()
+        a = scan.angles + self.lidar_offset[2]
+        ez = r[2, 0] * np.cos(a) + r[2, 1] * np.sin(a)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            floor = np.where(ez < -1e-4, cfg.lidar_height / -ez, np.inf)
+        hit = scan.ranges >= cfg.floor_margin * floor
+        if not hit.any():
+            return scan
+        self.stats.floor_points += int(hit.sum())
+        ranges = scan.ranges.copy()
+        ranges[hit] = np.nan
+        return LaserScan(scan.header, scan.angle_min, scan.angle_max, scan.angle_increment, scan.time_increment,
+                         scan.scan_time, scan.range_min, scan.range_max, ranges, scan.intensities)
 
     def _odom_travel(self, kf: Keyframe, odom: np.ndarray | None, offset: np.ndarray) -> float:
         if odom is not None and kf.odom is not None:
@@ -636,6 +664,7 @@ class GraphSlamEngine:
             "degraded_scans": s.degraded_scans,
             "degraded_now": self._degraded,
             "recoveries": s.recoveries,
+            "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,
             "loop_closures": s.loop_closures,
             "loops_degenerate": s.loops_degenerate,

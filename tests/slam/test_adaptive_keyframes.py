@@ -119,3 +119,25 @@ def test_configs_construct_with_defaults_and_reject_unknown_keys() -> None:
             cls({"no_such_param": 1})
     assert AdaptiveSlam.Config().theta_deg == 5.0 and AdaptiveSlam.Config().tau_m == 0.2
     assert AdaptiveSlam.Config().k_failures == 10 and FixedKeyframeSlam.Config().policy == "fixed"
+
+
+def test_floor_filter_drops_returns_where_a_pitched_scan_plane_meets_the_floor() -> None:
+    from trenchbot.core.messages import Attitude, Header
+    from trenchbot.plugins.slam.engine import EngineConfig, GraphSlamEngine
+
+    from .synthetic import make_scan
+
+    engine = GraphSlamEngine(EngineConfig(lidar_height=0.16))
+    pitch = math.radians(8.0)  # nose down: beams ahead dip into the floor
+    engine.add_imu(ImuSample(Header(0.0, "imu"), (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), Attitude(0.0, pitch, 0.0)))
+    floor_ahead = 0.16 / math.sin(pitch)  # 1.15 m
+    ranges = np.full(360, 3.0)
+    scan = make_scan(0.0, ranges)
+    kept = engine._drop_floor_hits(scan)
+    a = scan.angles
+    ahead = np.abs(a) < math.radians(30)
+    behind = np.abs(a) > math.radians(150)
+    assert np.isnan(kept.ranges[ahead]).all()  # 3 m > 0.8 * 1.15 m / cos(a): floor
+    assert np.isfinite(kept.ranges[behind]).all()  # beams behind point up
+    near = make_scan(0.0, np.full(360, 0.5 * floor_ahead))
+    assert np.isfinite(engine._drop_floor_hits(near).ranges).all()  # a wall nearer than the floor stays

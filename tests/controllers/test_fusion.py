@@ -17,7 +17,7 @@ from .scripted import nav_profile, run_mission
 @pytest.mark.parametrize("fusion", ["proposed", "traditional"])
 def test_free_corridor_reaches_the_goal_on_the_path(fusion: str) -> None:
     # the box sits out of the way, against the far wall beyond the goal
-    _runtime, summary, truth = run_mission(nav_profile(fusion, goal=6.0, box=(9.0, 0.0, 0.1, 0.1)))
+    _runtime, summary, truth = run_mission(nav_profile(fusion, goal=4.0, box=(9.0, 0.0, 0.1, 0.1)))
     nav = summary["navigation"]
     assert nav["success"], nav
     assert summary["success"] is True

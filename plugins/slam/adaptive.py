@@ -37,7 +37,7 @@ class _GraphSlam(Slam):
     def on_configure(self) -> None:
         mount = self.context.robot.mount("lidar").transform()
         offset = np.array([mount.x, mount.y, mount.attitude.yaw])
-        self.engine = GraphSlamEngine(self.config, lidar_offset=offset)
+        self.engine = GraphSlamEngine(self.config, lidar_offset=offset, lidar_height=max(mount.z, 0.01))
         self._poses: list[PoseStamped] = []
         self._map: OccupancyGrid | None = None
         self._map_version = -1

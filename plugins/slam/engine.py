@@ -69,7 +69,8 @@ class EngineConfig(PluginConfig):
     aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
     keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
     floor_filter: bool = Field(True, description="drop returns where the IMU-tilted scan plane meets the floor")
-    lidar_height: float = Field(0.16, gt=0, description="lidar height above the floor (m), for floor_filter")
+    lidar_height: float | None = Field(
+        None, gt=0, description="lidar height above the floor (m) for floor_filter; null = the lidar mount's z")
     floor_margin: float = Field(0.8, gt=0, le=1.0)
     use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
     use_odometry: bool = Field(True, description="use wheel odometry for prediction and odometry factors")
@@ -177,8 +178,10 @@ class EngineStats:
 class GraphSlamEngine:
     """See the module docstring. Feed ``add_imu`` / ``add_odometry`` / ``add_scan`` in stamp order."""
 
-    def __init__(self, config: EngineConfig, *, lidar_offset: np.ndarray | None = None) -> None:
+    def __init__(self, config: EngineConfig, *, lidar_offset: np.ndarray | None = None,
+                 lidar_height: float = 0.16) -> None:
         self.config = config
+        self.lidar_height = config.lidar_height if config.lidar_height is not None else lidar_height
         self.lidar_offset = np.zeros(3) if lidar_offset is None else np.asarray(lidar_offset, float)
         self.graph = PoseGraph()
         self.keyframes: list[Keyframe] = []
@@ -384,7 +387,7 @@ class GraphSlamEngine:
         a = scan.angles + self.lidar_offset[2]
         ez = r[2, 0] * np.cos(a) + r[2, 1] * np.sin(a)
         with np.errstate(divide="ignore", invalid="ignore"):
-            floor = np.where(ez < -1e-4, cfg.lidar_height / -ez, np.inf)
+            floor = np.where(ez < -1e-4, self.lidar_height / -ez, np.inf)
         hit = scan.ranges >= cfg.floor_margin * floor
         if not hit.any():
             return scan

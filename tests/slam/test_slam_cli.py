@@ -101,7 +101,8 @@ def test_malformed_lines_are_counted_in_the_metrics(mit_prefix, tmp_path: Path) 
 def test_cartographer_bag_runs_to_the_end_with_imu_coupling(shared_data: Path, tmp_path: Path) -> None:
     out = tmp_path / "carto"
     bag = shared_data / "rosbags" / "cartographer_ros_b0-2014-07-21-12-42-53-tiny.bag"
-    assert main(["slam", str(bag), "--out", str(out), "-q", "--set", "robot.sensors.lidar.x=0.1007"]) == 0
+    assert main(["slam", str(bag), "--out", str(out), "-q", "--set", "robot.sensors.lidar.x=0.1007",
+                 "--set", "robot.sensors.lidar.z=1.2"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     sm = metrics["slam_metrics"]
     assert metrics["status"] == "completed" and metrics["trajectory_poses"] == 222

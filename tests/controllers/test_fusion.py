@@ -21,7 +21,11 @@ def test_free_corridor_reaches_the_goal_on_the_path(fusion: str) -> None:
     nav = summary["navigation"]
     assert nav["success"], nav
     assert summary["success"] is True
-    assert nav["time_s"] == pytest.approx(4.0 / 0.2, rel=0.15)  # cruise speed 0.2 m/s
+    if fusion == "proposed":
+        assert nav["time_s"] == pytest.approx(4.0 / 0.2, rel=0.15)  # constant cruise speed 0.2 m/s
+    else:  # DWA from turning point to turning point of the (unsmoothed) A* path: slower, never faster
+        assert 4.0 / 0.2 * 0.95 <= nav["time_s"] <= 4.0 / 0.2 * 1.5
+        assert nav["local_planner_calls"] >= 2
     assert truth["travelled"] == pytest.approx(4.0, abs=0.3)
     assert nav["tracking_error_max_m"] < 0.05
     assert truth["min_clearance"] > 0.2

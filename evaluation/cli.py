@@ -129,8 +129,10 @@ def register_commands(app: typer.Typer) -> None:
         report, target = write_report(sweep_dir, out, plots=plots)
         sys.stdout.write((target / "summary.md").read_text(encoding="utf-8"))
         typer.echo(f"wrote {target / 'summary.csv'}, {target / 'summary.md'} and {len(report.metrics) if plots else 0} "
-                   f"plots; sweep wall time {report.wall_s:.1f} s over {report.sessions} invocation(s), "
-                   f"compute {report.compute_s:.1f} s", err=True)
+                   f"plots; sweep wall time {report.wall_s:.1f} s over {report.sessions} invocation(s)"
+                   + (f" ({report.unfinished_sessions} killed, their time not counted)"
+                      if report.unfinished_sessions else "")
+                   + f", compute {report.compute_s:.1f} s (sum of run wall times)", err=True)
 
     @grp.command("suites")
     def suites_cmd() -> None:

@@ -94,6 +94,7 @@ class SweepReport:
     wall_s: float
     compute_s: float
     sessions: int
+    unfinished_sessions: int = 0  # invocations killed before they could record their end (kill -9)
 
     @property
     def planned(self) -> int:
@@ -161,10 +162,13 @@ def build_report(out_dir: Path) -> SweepReport:
             if _matches(ref.where, g, labels_of, method_axes):
                 for metric, value in ref.values.items():
                     paper[(i, metric)] = float(value)
-    sessions = list(store.sessions())
-    wall_s = sum(float(s.get("wall_s") or 0.0) for s in sessions)
+    records = list(store.sessions())
+    ended = [r for r in records if r.get("event", "end") == "end"]
+    started = {r["session"] for r in records if r.get("event") == "start"}
+    unfinished = len(started - {r.get("session") for r in ended})
+    wall_s = sum(float(r.get("wall_s") or 0.0) for r in ended)
     return SweepReport(spec, row_axes, method_axes, group_list, metrics, stats, paper, wall_s, compute_s,
-                       len(sessions))
+                       len(ended) + unfinished, unfinished)
 
 
 def _matches(where: dict[str, Any], group: Group, row_index: dict[str, int], method_axes: list[str]) -> bool:

@@ -14,6 +14,7 @@ invocation like any failure); the innocent ones finish normally.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import os
 import platform
 import subprocess
 import sys
@@ -135,8 +136,11 @@ class Sweep:
         outcome = SweepOutcome(self.store.root, planned=len(self.runs), skipped=len(self.runs) - len(todo))
         commit = git_commit()
         progress.start(len(self.runs), outcome.skipped)
-        session = {"started_at": time.time(), "argv": sys.argv, "planned": outcome.planned,
+        session = {"event": "start", "session": f"{platform.node()}-{os.getpid()}-{time.time():.6f}",
+                   "started_at": time.time(), "argv": sys.argv, "planned": outcome.planned,
                    "to_run": len(todo), "host": platform.node()}
+        self.store.append_session(dict(session))  # a killed driver leaves this line without its "end"
+        session["event"] = "end"
         try:
             if todo:
                 with engine:

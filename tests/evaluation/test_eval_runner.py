@@ -161,6 +161,10 @@ def test_kill_minus_9_half_way_then_resume_runs_only_the_missing(write_spec, tmp
     assert result_files(clean) == result_files(out)
     for name in ("summary.csv", "summary.md"):
         assert (clean / "report" / name).read_bytes() == (out / "report" / name).read_bytes()
+    from trenchbot.evaluation.report import build_report
+
+    resumed_report = build_report(out)
+    assert (resumed_report.sessions, resumed_report.unfinished_sessions) == (2, 1)  # the killed one is counted
 
 
 def test_sigterm_stops_cleanly_and_resumes(write_spec, tmp_path, capsys):

@@ -10,9 +10,11 @@ the global path only after it was planned. Every (channel, pair, repeat) runs on
 policy with the same world, start, goal and seed (the repeat changes the seed: sensor noise,
 slip); runs go to a process pool with one worker per core.
 
-Each run is the ``bench-nav`` profile with the case's world, a prior map exported from it
-(``trenchbot world map``: what the robot would have mapped before), the start as the SLAM
-origin, and the goal. The figures are the ground-truth ones of the ``nav-monitor`` observer.
+Each run is the ``bench-nav`` profile with the case's world, the start as the SLAM origin, and the
+goal; the global path is planned on the robot's own SLAM map (``Case.prior_map`` plans on the
+world's ground-truth map instead, exported beside the world: then any SLAM drift along the trench
+puts the robot and that map out of register). The figures are the ground-truth ones of the
+``nav-monitor`` observer.
 
 Outputs: ``results.csv`` (one row per run), ``table2.md`` (means per channel and policy beside the
 paper's figures, and the overall reductions beside its 17.8 % and 6.5 %), ``cases/`` (worlds and maps).
@@ -64,6 +66,7 @@ class Case:
     duration_s: float = 0.0
     profile: str = "bench-nav"
     overrides: tuple[str, ...] = ()
+    prior_map: bool = False  # plan on the world's ground-truth map instead of the robot's SLAM map
 
 
 def make_cases(
@@ -170,7 +173,7 @@ def run_case(case: Case, out: Path) -> dict[str, Any]:
             f"fusion.type={case.fusion}",
             f"fusion.params.goal=[{goal[0]}, {goal[1]}]",
             f"fusion.params.initial_pose=[{start[0]}, {start[1]}, {start[2]}]",
-            f"fusion.params.map={prior}",
+            *([f"fusion.params.map={prior}"] if case.prior_map else []),
             f"mission.duration_s={case.duration_s}",
             *case.overrides,
         ]

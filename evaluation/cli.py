@@ -105,10 +105,10 @@ def register_commands(app: typer.Typer) -> None:
         outcome, report_dir = run_suite(spec, out=out, workers=workers, engine=engine, address=address,
                                         overrides=list(overrides or []), log_every=log_every, quiet=quiet,
                                         retry_failed=retry_failed, report=not no_report)
-        eng = outcome.engine.get("engine", engine)
+        where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
+                 else "(nothing to run)")
         typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
-                   f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s on {eng} "
-                   f"(capacity {outcome.engine.get('capacity', '?')})", err=True)
+                   f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}", err=True)
         if report_dir is not None:
             typer.echo(f"report: {report_dir / 'summary.md'}", err=True)
         if outcome.interrupted:

@@ -8,7 +8,7 @@ perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
   scan-fusion: {type: scan-fusion}
-slam: {type: adaptive}
+slam: {type: adaptive, params: {loop_closure: false}}  # a straight trench has no loops: a false closure shortens the map
 planner:
   type: forward-astar
   params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}

@@ -148,7 +148,7 @@ def test_unknown_navigation_policy_is_a_config_error() -> None:
 
 def test_legs_are_delegated_to_the_proposed_fusion_policy(tmp_path: Path) -> None:
     """The mission drives each leg through the paper's fusion (plugins/controllers) by set_goal."""
-    from conftest import inspection_profile, registry_with_fakes
+    from inspection_support import inspection_profile, registry_with_fakes
     from trenchbot.core.profile import validate_profile
     from trenchbot.core.runtime import Runtime
 

@@ -8,7 +8,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from conftest import inspection_profile, registry_with_fakes
+from inspection_support import inspection_profile, registry_with_fakes
 from trenchbot.core.profile import validate_profile
 from trenchbot.core.runtime import Runtime
 

@@ -71,7 +71,7 @@ KILL_SCRIPT = """
 import sys
 sys.path.insert(0, {here!r})
 from pathlib import Path
-from conftest import run_inspection
+from inspection_support import run_inspection
 env = {{"gas": [["CH4", 5.0, 14.0, 0.8]], "hot_spots": [[3.0, 30.0, 0.5]]}}
 mission = {{"length_m": 400.0, "checkpoint_every_m": 2.0, "checkpoint_sample_s": 1.0, "hold_timeout_s": 5.0,
             "on_hold_timeout": "continue"}}

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 
@@ -14,9 +13,3 @@ def movingai(shared_data: Path) -> Path:
     if not (folder / "maps").is_dir() or not (folder / "scen").is_dir():
         pytest.skip(f"MovingAI data absent under {folder}")
     return folder
-
-
-def grid_from(text: str) -> np.ndarray:
-    """A boolean obstacle grid from rows of '.' (free) and '#' (obstacle), first row = row 0."""
-    rows = [line.strip() for line in text.strip().splitlines()]
-    return np.array([[ch == "#" for ch in row] for row in rows], dtype=bool)

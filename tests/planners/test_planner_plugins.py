@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import grid_from
+from planner_support import grid_from
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import GoalOccupied, OutOfBounds, PlanningError, StartOccupied
 from trenchbot.core.messages import OccupancyGrid, Pose2D

@@ -2,8 +2,7 @@ extends: bench
 description: >-
   Inspection mission on the simulated trench with a hot joint, a CH4 leak and a water pool:
   checkpoints every 5 m, alarms (hold on CH4, do not enter water), per-segment grades, the
-  operator view served on localhost, DIR/report.html at the end. Run from the repository root
-  (the world is a file of the inspection package) or set devices.sim.params.world.
+  operator view served on localhost, DIR/report.html at the end.
 devices:
   sim: {type: trench-sim, params: {world: inspection-30}}
   depth: {type: fake-depth, params: {sim: sim, rate_hz: 2}}   # places IR hot spots (2 Hz, with the IR)

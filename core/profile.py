@@ -249,12 +249,20 @@ def read_yaml(path: Path) -> dict[str, Any]:
 
 
 def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """Mappings merge key by key; anything else (lists included) is replaced."""
-    merged = copy.deepcopy(dict(base))
+    """Mappings merge key by key; anything else (lists included) is replaced.
+
+    Order matters for pipeline sections (perception stages run in profile order): the merged
+    mapping has the override's keys first, in the override's order, then the base's other keys.
+    So an extending profile that lists a chain of stages gets exactly that chain order.
+    """
+    merged: dict[str, Any] = {}
     for key, value in override.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = deep_merge(merged[key], value)
+        if isinstance(value, Mapping) and isinstance(base.get(key), Mapping):
+            merged[key] = deep_merge(base[key], value)
         else:
+            merged[key] = copy.deepcopy(value)
+    for key, value in base.items():
+        if key not in merged:
             merged[key] = copy.deepcopy(value)
     return merged
 

@@ -1,4 +1,4 @@
-extends: bench
+extends: bench-devices
 description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end.
 devices:
   mission: {type: mission-end}
@@ -7,7 +7,7 @@ devices:
 perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
-  scan-fusion: {type: scan-fusion}
+  fusion: {type: scan-fusion}
 slam: {type: adaptive, params: {loop_closure: false}}  # a straight trench has no loops: a false closure shortens the map
 planner:
   type: forward-astar

@@ -1,15 +1,34 @@
-extends: base
-description: The bench - the simulated 30 m straight trench with fake LIDAR, depth camera, IMU, chassis, environment and IR sensors.
-clock: simulated
+extends: bench-devices
+description: >-
+  The bench (the README's main job) - an inspection mission in the simulated 30 m trench with a hot
+  joint, a CH4 leak and a water pool: checkpoints every 5 m, alarms (hold on CH4, do not enter the
+  water), per-segment grades, DIR/report.html, the operator recording in DIR/inspection/.
 devices:
-  sim: {type: trench-sim, params: {world: straight-30}}
-  chassis: {type: fake-chassis, params: {sim: sim}}
-  lidar: {type: fake-lidar, params: {sim: sim}}
-  depth: {type: fake-depth, params: {sim: sim, rate_hz: 10}}
-  imu: {type: fake-imu, params: {sim: sim}}
-  env: {type: fake-env, params: {sim: sim}}
-  ir: {type: fake-ir, params: {sim: sim}}
-chassis: chassis
-slam: {type: dead-reckoning}
+  sim: {type: trench-sim, params: {world: inspection-30}}
+  depth: {type: fake-depth, params: {sim: sim, rate_hz: 2}}   # places IR hot spots (2 Hz, with the IR)
+planner: {type: forward-astar}
+controllers:
+  tracker: {type: pid-tracker}
+  dwa: {type: dwa}
+fusion:
+  type: inspection-mission
+  params:
+    start_chainage_m: 1.0        # the world's start
+    length_m: 28.0               # chainage 1 -> 29
+    checkpoint_every_m: 5.0
+    checkpoint_sample_s: 3.0
+    hold_timeout_s: 15.0
+    on_hold_timeout: continue
+    # navigation_type: proposed  # delegate each leg to the paper's fusion (plugins/controllers); until the
+    #                            # SLAM holds distance along a featureless trench the built-in
+    #                            # wall-centring follower drives (docs/inspection.md)
+observers:
+  monitor: {type: inspection-monitor}
+  view: {type: operator-view, params: {serve: false}}
+  recorder: {type: rerun-recorder, enabled: false}
 mission:
-  duration_s: 20
+  duration_s: 320
+shortcuts:
+  world: [devices.sim.params.world]
+  fusion: [fusion.params.navigation_type]
+  record: [observers.recorder.enabled]

@@ -176,3 +176,13 @@ def test_run_world_option_on_a_profile_without_the_shortcut_exits_2():
     result = cli("run", "loopback", "--world", "straight-30", "-q")
     assert result.returncode == 2
     assert "no --world shortcut" in result.stderr
+
+
+def test_extending_profile_gives_the_order_of_the_stages_it_lists(tmp_path):
+    write(tmp_path, "p", "perception:\n  a: {type: x}\n  b: {type: y}\n")
+    write(tmp_path, "c", "extends: p\nperception:\n  a: {type: z}\n  d: {type: w}\n  b: {type: y}\n")
+    from trenchbot.core.profile import load_raw
+
+    data, _ = load_raw(str(tmp_path / "c.yaml"))
+    assert list(data["perception"]) == ["a", "d", "b"]
+    assert data["perception"]["a"] == {"type": "z"}

@@ -38,7 +38,7 @@ def bench_run(tmp_path_factory):
         "mission.duration_s=135",
         "devices.imu.enabled=false",  # dead reckoning does not use it; 200 Hz of messages for nothing
     ]
-    profile = load_profile("inspection", sets)
+    profile = load_profile("bench", sets)
     runtime = Runtime(profile, output_dir=out)
     runtime.run()
     return runtime, out, sim_world.load_world(WORLD)

@@ -29,7 +29,7 @@ perception:
 @pytest.mark.parametrize("chain", sorted(CHAINS))
 def test_fused_scans_reach_slam_on_the_bench(tmp_path, chain: str) -> None:
     path = tmp_path / f"bench-{chain}.yaml"
-    path.write_text(f"extends: bench\nname: bench-{chain}\nmission: {{duration_s: 1.5}}\n{CHAINS[chain]}")
+    path.write_text(f"extends: bench-devices\nname: bench-{chain}\nmission: {{duration_s: 1.5}}\n{CHAINS[chain]}")
     runtime = Runtime(load_profile(path))
     summary = runtime.run()
     assert summary.status == "completed", summary.error

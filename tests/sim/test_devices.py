@@ -58,7 +58,7 @@ def test_a_fake_without_its_simulator_is_a_config_error():
 
 
 def test_the_bench_profile_drives_the_simulator():
-    profile = load_profile("bench", ["mission.duration_s=2"])
+    profile = load_profile("bench-devices", ["mission.duration_s=2"])
     types = {iid: spec.type for iid, spec in profile.devices.items()}
     assert types["sim"] == "trench-sim" and types["chassis"] == "fake-chassis" and profile.chassis == "chassis"
     runtime = Runtime(profile)

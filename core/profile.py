@@ -160,6 +160,16 @@ class Profile(_Strict):
     )
 
     @model_validator(mode="after")
+    def _instance_ids_are_unique(self) -> Profile:
+        seen: dict[str, str] = {}
+        for key_path, _, _ in self.instances():
+            iid = key_path.split(".", 1)[-1]
+            if iid in seen:
+                raise ValueError(f"instance id {iid!r} is used twice: {seen[iid]} and {key_path}")
+            seen[iid] = key_path
+        return self
+
+    @model_validator(mode="after")
     def _chassis_is_a_device(self) -> Profile:
         if self.chassis is not None and self.chassis not in self.devices:
             raise ValueError(

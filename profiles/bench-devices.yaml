@@ -13,7 +13,7 @@ chassis: chassis
 perception:                      # the paper's chain: attitude, depth -> pseudo-laser (eqs. 1-8), fusion (eq. 9)
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-paper}
-  fusion: {type: scan-fusion}
+  scan-fusion: {type: scan-fusion}
 slam: {type: dead-reckoning}
 mission:
   duration_s: 20

@@ -7,7 +7,7 @@ devices:
 perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
-  fusion: {type: scan-fusion}
+  scan-fusion: {type: scan-fusion}
 slam: {type: adaptive, params: {loop_closure: false}}  # a straight trench has no loops: a false closure shortens the map
 planner:
   type: forward-astar

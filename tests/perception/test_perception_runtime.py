@@ -14,14 +14,14 @@ CHAINS = {
 perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-paper}
-  fusion: {type: scan-fusion}
+  scan-fusion: {type: scan-fusion}
 """,
     "geometric-deskew": """
 perception:
   attitude: {type: attitude-ekf}
   deskew: {type: lidar-deskew}
   pseudo-laser: {type: pseudo-laser-geometric}
-  fusion: {type: scan-fusion, params: {lidar_frame: laser_deskewed}}
+  scan-fusion: {type: scan-fusion, params: {lidar_frame: laser_deskewed}}
 """,
 }
 
@@ -37,9 +37,9 @@ def test_fused_scans_reach_slam_on_the_bench(tmp_path, chain: str) -> None:
     stages = dict(runtime.perception)
     lidar_scans = counts["lidar"]
     assert lidar_scans >= 14
-    assert counts["fusion"] == lidar_scans  # one FusedScan per LIDAR revolution
+    assert counts["scan-fusion"] == lidar_scans  # one FusedScan per LIDAR revolution
     assert counts["attitude"] == counts["imu"]
-    fusion = stages["fusion"].stats()
+    fusion = stages["scan-fusion"].stats()
     assert fusion["fused_with_depth"] >= lidar_scans - 1  # the first scan may precede the first depth frame
     assert fusion["stale_pseudo"] == 0
     assert stages["pseudo-laser"].stats()["frames_with_attitude"] >= counts["depth"] - 1

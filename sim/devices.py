@@ -111,6 +111,14 @@ class TrenchSim(Device):
     def stats(self) -> dict[str, Any]:
         return self.sim.stats.as_dict()
 
+    def report(self) -> dict[str, Any]:
+        """Ground-truth figures for summary.json (evaluation only): collisions, refusals, distance."""
+        stats = self.stats()
+        return {
+            "collisions": stats["collisions"],
+            "ground_truth": {k: v for k, v in stats.items() if k != "collisions"},
+        }
+
 
 class _SimFake(Device):
     """Base of the fakes: finds the simulator instance, advances it, takes states from it."""

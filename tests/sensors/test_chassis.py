@@ -92,7 +92,9 @@ def test_driver_configures_the_board_and_drives(fakes: list[Any], wall_context: 
     moved = fake.ticks[0] / 4000
     assert last.pose.x == pytest.approx(moved, abs=0.01) and 0.08 < last.pose.x < 0.13
     assert abs(last.pose.y) < 1e-6 and abs(last.pose.yaw) < 1e-6
-    assert max(m.linear for m in odo) == pytest.approx(0.2, abs=0.03)
+    # speeds come from tick differences over host-stamped intervals: one late frame skews one sample
+    moving = sorted(m.linear for m in odo if m.linear > 0.05)
+    assert moving and moving[len(moving) // 2] == pytest.approx(0.2, abs=0.03)
 
 
 def test_speeds_are_clamped_to_the_robot_limit(fakes: list[Any], wall_context: RuntimeContext) -> None:

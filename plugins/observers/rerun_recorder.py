@@ -174,7 +174,7 @@ class RerunRecorder(Observer):
         sensor = self._slam_pose.pose.compose(
             type(self._slam_pose.pose)(mount.x, mount.y, math.radians(mount.yaw_deg))
         )
-        xy = (*(sensor.as_matrix()[:2, :2] @ xy_sensor.T).T, sensor.x, sensor.y)
+        xy = xy_sensor @ sensor.as_matrix()[:2, :2].T + np.array([sensor.x, sensor.y])
         self.rec.log("map/scan", self.rr.Points2D(xy, radii=0.01, colors=(0, 200, 255)))
 
     def on_run_end(self, summary: dict[str, Any]) -> None:

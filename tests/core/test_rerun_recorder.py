@@ -10,6 +10,7 @@ import pytest
 rerun = pytest.importorskip("rerun", reason="rerun-sdk not installed (pip install 'trenchbot[rerun]')")
 
 
+@pytest.mark.filterwarnings("error::rerun.error_utils.RerunWarning")
 def test_loopback_run_is_recorded(make_runtime, tmp_path):
     runtime = make_runtime(
         "loopback",
@@ -18,6 +19,7 @@ def test_loopback_run_is_recorded(make_runtime, tmp_path):
     )
     summary = runtime.run()
     assert summary.status == "completed", summary.error
+    assert summary.observer_errors == []  # a RerunWarning (bad data) is an error here
     rrd = tmp_path / "run" / "recording.rrd"
     assert summary.as_dict()["recording"] == str(rrd)
     assert rrd.stat().st_size > 10_000

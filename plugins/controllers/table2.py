@@ -324,7 +324,7 @@ def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: st
     verdicts = []
     for n in lengths:
         tr, pr = table.get(f"{n}:traditional"), table.get(f"{n}:proposed")
-        if tr and pr:
+        if tr and pr and all(math.isfinite(x[k]) for x in (tr, pr) for k in ("time_s", "path_length_m")):
             faster = pr["time_s"] <= tr["time_s"]
             shorter = pr["path_length_m"] <= tr["path_length_m"]
             verdicts.append(
@@ -362,6 +362,61 @@ def run_table2(
     return rows, text
 
 
+def run_table2_suite(
+    out: Path,
+    *,
+    pairs: int = 5,
+    repeats: int = 5,
+    channels: Sequence[int] = CHANNELS,
+    workers: int | None = None,
+    seed: int = 0,
+    profile: str = "bench-nav",
+    overrides: Sequence[str] = (),
+) -> tuple[list[dict[str, Any]], str]:
+    """``trenchbot eval table2``: the ``table2`` suite of the evaluation harness (resumable, one run id per
+    case), then results.csv and table2.md in this experiment's own format from the harness's results.
+
+    The sweep itself (manifest, results, artifacts, the harness's report) is in ``out/sweep``; running
+    the command again resumes it.
+    """
+    from trenchbot.evaluation.cli import run_suite
+    from trenchbot.evaluation.store import ResultStore
+
+    sets = [
+        f"seeds.count={repeats}",
+        f"axes.pair={list(range(pairs))}",
+        f"axes.channel_m={list(channels)}",
+        f"params.scene_seed={seed}",
+        f"profile={profile}",
+        f"params.overrides={json.dumps(list(overrides))}",
+    ]
+    sweep_dir = out / "sweep"
+    run_suite("suite:table2", out=sweep_dir, workers=workers, overrides=sets)
+    store = ResultStore(sweep_dir)
+    rows: list[dict[str, Any]] = []
+    for run in store.read_manifest()["runs"]:
+        point = run["point"]
+        row: dict[str, Any] = {
+            "channel_m": int(point["channel_m"]), "pair": int(point["pair"]), "repeat": int(run["seed"]),
+            "fusion": point["fusion"],
+        }
+        result = store.read_result(run["run_id"])
+        if result is None:
+            error = store.read_error(run["run_id"]) or {}
+            row.update(success=False, status="error", error=str(error.get("error") or "no result (interrupted)"))
+        else:
+            m = result["metrics"]
+            row.update({key: m.get(key) for key in COLUMNS if key in m})
+            # this table's time and length are those of every trial; aggregate() keeps the arrivals
+            row.update(time_s=m.get("elapsed_s"), path_length_m=m.get("travelled_m"), error=m.get("failure"))
+        rows.append(row)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(rows, out / "results.csv")
+    text = format_table(aggregate(rows), pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores")
+    (out / "table2.md").write_text(text)
+    return rows, text
+
+
 # --------------------------------------------------------------------------- CLI
 
 
@@ -386,27 +441,17 @@ def register_commands(app: Any) -> None:
     ) -> None:
         """The paper's Table 2 in simulation: traditional vs proposed fusion, 10/20/30 m channels, in parallel.
 
-        Writes results.csv (one row per run) and table2.md (means beside the paper's figures).
+        A shortcut for `trenchbot eval run suite:table2` (resumable: run it again to finish an
+        interrupted sweep). Writes results.csv (one row per run) and table2.md (means beside the
+        paper's figures); the sweep and the harness's report are under OUT/sweep.
         """
         try:
             lengths = [int(part) for part in channels.split(",") if part.strip()]
         except ValueError:
             raise ConfigError(f"--channels must be integers separated by commas, got {channels!r}") from None
-        done = [0]
-        total = len(lengths) * pairs * repeats * len(FUSIONS)
-
-        def progress(row: dict[str, Any]) -> None:
-            done[0] += 1
-            typer.echo(
-                f"[{done[0]}/{total}] {row['channel_m']} m pair {row['pair']} repeat {row['repeat']} "
-                f"{row['fusion']}: success={row['success']} time={row['time_s']} s length={row['path_length_m']} m "
-                f"collisions={row['collisions']} ({row['wall_s']} s wall){' ' + str(row['error']) if row['error'] else ''}",
-                err=True,
-            )
-
-        _, text = run_table2(
+        _, text = run_table2_suite(
             out, pairs=pairs, repeats=repeats, channels=lengths, workers=workers, seed=seed, profile=profile,
-            overrides=list(overrides or []), on_row=progress,
+            overrides=list(overrides or []),
         )
         typer.echo(text)
         typer.echo(f"wrote {out / 'results.csv'} and {out / 'table2.md'}")

@@ -103,9 +103,14 @@ def test_speeds_are_clamped_to_the_robot_limit(fakes: list[Any], wall_context: R
     try:
         dev.setup()
         dev.send(TrackCommand(0.0, 5.0, -5.0))
-        wait_for(lambda: any(f.kind == p.SET_SPEED for f in fake.frames))
-        speeds = [p.decode_set_speed(f) for f in fake.frames if f.kind == p.SET_SPEED]
-        assert speeds[0] == (300, -300)
+        def sent() -> list[tuple[int, int]]:
+            return [p.decode_set_speed(f) for f in fake.frames if f.kind == p.SET_SPEED]
+
+        # the driver's keep-alive may send zero speeds before the command arrives: wait for a non-zero one
+        wait_for(lambda: any(s != (0, 0) for s in sent()))
+        moving = [s for s in sent() if s != (0, 0)]
+        assert moving[0] == (300, -300)
+        assert all(abs(left) <= 300 and abs(right) <= 300 for left, right in sent())
     finally:
         dev.close()
 

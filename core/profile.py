@@ -41,6 +41,7 @@ from trenchbot.core.errors import ConfigError, UnknownPluginError
 from trenchbot.core.messages import Attitude, Transform3D
 from trenchbot.core.plugin import PluginConfig, PluginKind, format_validation_error
 from trenchbot.core.registry import PluginRegistry, default_registry, unknown_name_message
+from trenchbot.core.yamlfile import read_yaml_document
 
 PROFILE_PATH_ENV = "TRENCHBOT_PROFILE_PATH"
 
@@ -240,17 +241,7 @@ def find_profile(ref: str, relative_to: Path | None = None) -> Path:
 
 
 def read_yaml(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError(f"{where}invalid YAML: {problem}", source=str(path)) from None
+    data = read_yaml_document(path)
     if data is None:
         data = {}
     if not isinstance(data, dict):

@@ -41,11 +41,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.plugin import PluginKind, format_validation_error
 from trenchbot.core.profile import apply_override, parse_override
+from trenchbot.core.yamlfile import read_yaml_document
 
 SHARED_DATA_ENV = "TRENCHBOT_SHARED_DATA"
 SUITES_DIR = Path(__file__).resolve().parent / "suites"
@@ -240,16 +240,7 @@ def resolve_spec_path(ref: str | Path) -> Path:
 
 
 def read_spec_mapping(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        raise ConfigError(f"{where}invalid YAML: {getattr(exc, 'problem', None) or exc}", source=str(path)) from None
+    data = read_yaml_document(path)
     if not isinstance(data, dict):
         raise ConfigError(f"a sweep spec must be a mapping, got {type(data).__name__}", source=str(path))
     return data

@@ -22,6 +22,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.plugin import format_validation_error
+from trenchbot.core.yamlfile import read_yaml_document
 
 
 class _Strict(BaseModel):
@@ -508,14 +509,5 @@ def load_world(ref: str | Path | World) -> World:
         else:
             names = ", ".join(known) or "none"
             raise ConfigError(f"no world file or built-in world named {str(ref)!r} (built-in: {names})", source=str(ref))
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        raise ConfigError(f"{where}invalid YAML: {getattr(exc, 'problem', None) or exc}", source=str(path)) from None
+    data = read_yaml_document(path)
     return world_from_dict(data if data is not None else {}, source=str(path))

@@ -186,3 +186,10 @@ def test_extending_profile_gives_the_order_of_the_stages_it_lists(tmp_path):
     data, _ = load_raw(str(tmp_path / "c.yaml"))
     assert list(data["perception"]) == ["a", "d", "b"]
     assert data["perception"]["a"] == {"type": "z"}
+
+
+def test_usage_errors_exit_2_with_a_message():
+    result = cli("run", "--bogus")
+    assert result.returncode == 2
+    assert "No such option" in result.stderr
+    assert cli("check").returncode == 2

@@ -28,7 +28,6 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 from trenchbot.core.errors import LogFormatError
-from trenchbot.core.kinds import Device
 from trenchbot.core.messages import (
     Attitude,
     Header,
@@ -40,6 +39,7 @@ from trenchbot.core.messages import (
     stamp_of,
 )
 from trenchbot.core.plugin import PluginConfig
+from trenchbot.plugins.sensors.replay.playback import Playback, shift_stamp
 
 LASER_TYPES = ("sensor_msgs/msg/LaserScan", "sensor_msgs/msg/MultiEchoLaserScan")
 IMU_TYPES = ("sensor_msgs/msg/Imu",)
@@ -439,11 +439,10 @@ def read_bag(
     return BagContents(out, gt_arr, topics, available, stats)
 
 
-class ReplayBag(Device):
+class ReplayBag(Playback):
     """Replays a ROS 1 / ROS 2 bag: laser (LaserScan / MultiEchoLaserScan), IMU and odometry topics."""
 
     name: ClassVar[str] = "replay-bag"
-    finite: ClassVar[bool] = True
 
     class Config(PluginConfig):
         path: str = Field("", description="bag file (ROS 1) or folder (ROS 2); empty = nothing to replay")
@@ -472,39 +471,11 @@ class ReplayBag(Device):
         self.stats = contents.stats
         self.topics = contents.topics
         self.time_offset = stamp_of(contents.messages[0]) if c.rebase_time else 0.0
-        self.messages = [_shift(m, self.time_offset) for m in contents.messages]
+        self.messages = [shift_stamp(m, self.time_offset) for m in contents.messages]
         gt = contents.ground_truth.copy()
         if gt.size:
             gt[:, 0] -= self.time_offset
         self.ground_truth = gt
-
-    def read(self, until: float) -> Sequence[Message]:
-        start = self._next
-        while self._next < len(self.messages) and stamp_of(self.messages[self._next]) <= until + 1e-9:
-            self._next += 1
-        return self.messages[start : self._next]
-
-    def finished(self) -> bool:
-        return self._next >= len(self.messages)
-
-    @property
-    def duration(self) -> float:
-        return stamp_of(self.messages[-1]) - stamp_of(self.messages[0]) if self.messages else 0.0
-
-
-def _shift(message: Message, offset: float) -> Message:
-    if offset == 0.0:
-        return message
-    if isinstance(message, LaserScan):
-        message.header = Header(message.header.stamp - offset, message.header.frame_id)
-        return message
-    if isinstance(message, ImuSample):
-        return ImuSample(Header(message.header.stamp - offset, message.header.frame_id), message.angular_velocity,
-                         message.linear_acceleration, message.orientation, message.temperature_c)
-    if isinstance(message, WheelOdometry):
-        return WheelOdometry(Header(message.header.stamp - offset, message.header.frame_id), message.pose,
-                             message.linear, message.angular, message.left_ticks, message.right_ticks)
-    return message
 
 
 PLUGINS = [ReplayBag]

@@ -27,9 +27,9 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 from trenchbot.core.errors import LogFormatError
-from trenchbot.core.kinds import Device
-from trenchbot.core.messages import Header, LaserScan, Message, Pose2D, WheelOdometry, stamp_of
+from trenchbot.core.messages import Header, LaserScan, Message, Pose2D, WheelOdometry
 from trenchbot.core.plugin import PluginConfig
+from trenchbot.plugins.sensors.replay.playback import Playback, shift_stamp
 
 #: Range value CARMEN writes for "no return" on SICK scanners (81.91 m); anything at or above
 #: ``no_return_m`` is marked invalid (nan).
@@ -249,11 +249,10 @@ def read_carmen(
     return records, parser.stats
 
 
-class ReplayCarmen(Device):
+class ReplayCarmen(Playback):
     """Replays a CARMEN log (FLASER, ROBOTLASER1, ODOM) as laser scans and wheel odometry."""
 
     name: ClassVar[str] = "replay-carmen"
-    finite: ClassVar[bool] = True
 
     class Config(PluginConfig):
         path: str = Field("", description="the CARMEN log file; empty = nothing to replay")
@@ -276,38 +275,10 @@ class ReplayCarmen(Device):
         out: list[Message] = []
         for rec in records:
             if rec.odometry is not None and self.config.odometry:
-                out.append(_shift(rec.odometry, self.time_offset))
+                out.append(shift_stamp(rec.odometry, self.time_offset))
             if rec.scan is not None:
-                out.append(_shift(rec.scan, self.time_offset))
+                out.append(shift_stamp(rec.scan, self.time_offset))
         self.messages = out
-
-    def read(self, until: float) -> Sequence[Message]:
-        start = self._next
-        while self._next < len(self.messages) and stamp_of(self.messages[self._next]) <= until + 1e-9:
-            self._next += 1
-        return self.messages[start : self._next]
-
-    def finished(self) -> bool:
-        return self._next >= len(self.messages)
-
-    @property
-    def duration(self) -> float:
-        return stamp_of(self.messages[-1]) - stamp_of(self.messages[0]) if self.messages else 0.0
-
-
-def _shift(message: Message, offset: float) -> Message:
-    """The same message with its stamp moved back by ``offset`` seconds."""
-    if offset == 0.0:
-        return message
-    if isinstance(message, LaserScan):
-        message.header = Header(message.header.stamp - offset, message.header.frame_id)
-        return message
-    if isinstance(message, WheelOdometry):
-        return WheelOdometry(
-            Header(message.header.stamp - offset, message.header.frame_id),
-            message.pose, message.linear, message.angular, message.left_ticks, message.right_ticks,
-        )
-    return message
 
 
 PLUGINS = [ReplayCarmen]

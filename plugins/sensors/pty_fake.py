@@ -226,3 +226,27 @@ class PtyFake:
                 self._out.clear()
                 return
             del self._out[:written]
+
+
+class DriverWithOwnFake:
+    """Mixin for a serial driver plugin that brings up its own fake device on a pty (``*-fake-pty``).
+
+    Put it first in the bases (``class XFakePty(DriverWithOwnFake, XDriver)``) and implement
+    ``start_fake()``: the fake is started before the driver configures, its pty becomes the driver's
+    port, and it is stopped after the driver closes.
+    """
+
+    fake: PtyFake | None = None
+
+    def start_fake(self) -> PtyFake:
+        raise NotImplementedError
+
+    def on_configure(self) -> None:
+        self.fake = self.start_fake()
+        self.config.port = self.fake.port  # type: ignore[attr-defined]
+        super().on_configure()  # type: ignore[misc]
+
+    def on_close(self) -> None:
+        super().on_close()  # type: ignore[misc]
+        if self.fake is not None:
+            self.fake.stop()

@@ -14,7 +14,7 @@ import struct
 from pathlib import Path
 
 from trenchbot.plugins.sensors.chassis import protocol as p
-from trenchbot.plugins.sensors.pty_fake import PtyFake
+from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
 
 
 class FakeChassis(PtyFake):
@@ -157,7 +157,7 @@ def _plugin() -> type:
     from pydantic import Field
     from trenchbot.plugins.sensors.chassis.driver import SerialChassis
 
-    class ChassisFakePty(SerialChassis):
+    class ChassisFakePty(DriverWithOwnFake, SerialChassis):
         """The chassis-serial driver against a fake controller board on its own pty (protocol v1, no hardware)."""
 
         name = "chassis-fake-pty"
@@ -168,17 +168,9 @@ def _plugin() -> type:
 
         config: Config
 
-        def on_configure(self) -> None:
-            self.fake = FakeChassis(ticks_per_m=self.config.board_ticks_per_m,
-                                    track_width_m=self.context.robot.track_width).start()
-            self.config.port = self.fake.port
-            super().on_configure()
-
-        def on_close(self) -> None:
-            super().on_close()
-            fake = getattr(self, "fake", None)
-            if fake is not None:
-                fake.stop()
+        def start_fake(self) -> FakeChassis:
+            return FakeChassis(ticks_per_m=self.config.board_ticks_per_m,
+                               track_width_m=self.context.robot.track_width).start()
 
     return ChassisFakePty
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from trenchbot.plugins.sensors.envboard import modbus_rtu as m
 from trenchbot.plugins.sensors.envboard import registers as reg
-from trenchbot.plugins.sensors.pty_fake import PtyFake
+from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
 
 Environment = Callable[[float], reg.EnvReading]
 
@@ -130,7 +130,7 @@ def _plugin() -> type:
     from pydantic import Field
     from trenchbot.plugins.sensors.envboard.driver import EnvModbusDevice
 
-    class EnvFakePty(EnvModbusDevice):
+    class EnvFakePty(DriverWithOwnFake, EnvModbusDevice):
         """The env-modbus driver against a fake environmental board (Modbus RTU slave) on its own pty."""
 
         name = "env-fake-pty"
@@ -140,17 +140,9 @@ def _plugin() -> type:
 
         config: Config
 
-        def on_configure(self) -> None:
+        def start_fake(self) -> FakeEnvBoard:
             seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
-            self.fake = FakeEnvBoard(seed=seed, slave=self.config.slave).start()
-            self.config.port = self.fake.port
-            super().on_configure()
-
-        def on_close(self) -> None:
-            super().on_close()
-            fake = getattr(self, "fake", None)
-            if fake is not None:
-                fake.stop()
+            return FakeEnvBoard(seed=seed, slave=self.config.slave).start()
 
     return EnvFakePty
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from trenchbot.plugins.sensors.pty_fake import PtyFake
+from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
 from trenchbot.plugins.sensors.rplidar import protocol as p
 from trenchbot.plugins.sensors.rplidar.revolution import Revolution
 
@@ -291,7 +291,7 @@ def _plugin() -> type:
     from pydantic import Field
     from trenchbot.plugins.sensors.rplidar.driver import RplidarDevice
 
-    class RplidarFakePty(RplidarDevice):
+    class RplidarFakePty(DriverWithOwnFake, RplidarDevice):
         """The rplidar driver against a fake RPLIDAR A2 on its own pty: every byte of the real protocol, no hardware."""
 
         name = "rplidar-fake-pty"
@@ -305,18 +305,10 @@ def _plugin() -> type:
 
         config: Config
 
-        def on_configure(self) -> None:
+        def start_fake(self) -> FakeRplidar:
             seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
-            self.fake = FakeRplidar(seed=seed, speedup=self.config.speedup,
-                                    scene=corridor_scene(self.config.corridor_width)).start()
-            self.config.port = self.fake.port
-            super().on_configure()
-
-        def on_close(self) -> None:
-            super().on_close()
-            fake = getattr(self, "fake", None)
-            if fake is not None:
-                fake.stop()
+            return FakeRplidar(seed=seed, speedup=self.config.speedup,
+                               scene=corridor_scene(self.config.corridor_width)).start()
 
     return RplidarFakePty
 

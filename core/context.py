@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from trenchbot.core.clock import Clock, SimulatedClock
@@ -49,7 +49,6 @@ class RuntimeContext:
         self.output_dir = output_dir
         self.instances: dict[str, Plugin] = instances if instances is not None else {}
         self.log = logging.getLogger("trenchbot")
-        self.shared: dict[str, Any] = {}
         self.outbox: list[tuple[str, Message]] = []
         self.stop_reason: str | None = None
 

@@ -16,7 +16,6 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 from trenchbot.core.context import RuntimeContext
-from trenchbot.core.errors import DeviceError
 from trenchbot.core.kinds import Actuator, Device
 from trenchbot.core.messages import (
     Header,
@@ -40,7 +39,6 @@ class LoopbackChassis(Actuator):
     class Config(PluginConfig):
         rate_hz: float = Field(50.0, gt=0, description="odometry rate")
         start: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="x, y, yaw at start")
-        fail_after_s: float | None = Field(None, description="raise a DeviceError at this time (for tests)")
 
     config: Config
 
@@ -67,8 +65,6 @@ class LoopbackChassis(Actuator):
         return v, w
 
     def read(self, until: float) -> Sequence[Message]:
-        if self.config.fail_after_s is not None and until >= self.config.fail_after_s:
-            raise DeviceError(f"{self.instance_id}: injected failure at t={until:.2f}")
         out: list[Message] = []
         period = 1.0 / self.config.rate_hz
         while self._next <= until + 1e-12:

@@ -68,7 +68,8 @@ class PluginRegistry:
     def __init__(self, *, load_entry_points: bool = True) -> None:
         self.pm = pluggy.PluginManager(hookspecs.PROJECT)
         self.pm.add_hookspecs(hookspecs)
-        self.problems: list[Problem] = []
+        self._registration_problems: list[Problem] = []  # entry points that failed to load or register
+        self._index_problems: list[Problem] = []  # found while building the index (rebuilt with it)
         self._origin: dict[str, tuple[str, str]] = {}  # pluggy plugin name -> (distribution, module)
         self._index: dict[PluginKind, dict[str, PluginEntry]] | None = None
         self._duplicates: dict[tuple[PluginKind, str], DuplicatePluginError] = {}
@@ -87,7 +88,7 @@ class PluginRegistry:
                 obj = ep.load()
             except Exception as exc:  # a broken outside plugin must not break the others
                 err = PluginLoadError(dist, ep.value, exc)
-                self.problems.append(Problem(dist, ep.value, str(err)))
+                self._registration_problems.append(Problem(dist, ep.value, str(err)))
                 continue
             self.register(obj, name=plugin_name, distribution=dist)
 
@@ -97,7 +98,7 @@ class PluginRegistry:
             plugin_name = self.pm.register(obj, name=name)
         except (ValueError, pluggy.PluginValidationError) as exc:
             module = getattr(obj, "__name__", type(obj).__name__)
-            self.problems.append(Problem(distribution, module, f"cannot register: {exc}"))
+            self._registration_problems.append(Problem(distribution, module, f"cannot register: {exc}"))
             return name or module
         assert plugin_name is not None
         module = getattr(obj, "__name__", None) or type(obj).__module__
@@ -130,6 +131,13 @@ class PluginRegistry:
     # ------------------------------------------------------------------ lookup
 
     @property
+    def problems(self) -> list[Problem]:
+        """Everything wrong with some plugin package that did not stop the others."""
+        if self._index is None:
+            self._build_index()
+        return [*self._registration_problems, *self._index_problems]
+
+    @property
     def index(self) -> dict[PluginKind, dict[str, PluginEntry]]:
         if self._index is None:
             self._build_index()
@@ -139,7 +147,7 @@ class PluginRegistry:
     def _build_index(self) -> None:
         index: dict[PluginKind, dict[str, PluginEntry]] = {kind: {} for kind in PluginKind}
         self._duplicates = {}
-        problems = [p for p in self.problems if not p.message.startswith("[index] ")]
+        problems: list[Problem] = []
         for kind_name, hook_name in hookspecs.REGISTRATION_HOOKS.items():
             kind = PluginKind(kind_name)
             caller = getattr(self.pm.hook, hook_name)
@@ -148,7 +156,7 @@ class PluginRegistry:
                 try:
                     classes = impl.function() or []
                 except Exception as exc:
-                    problems.append(Problem(dist, module, f"[index] {hook_name} raised {type(exc).__name__}: {exc}"))
+                    problems.append(Problem(dist, module, f"{hook_name} raised {type(exc).__name__}: {exc}"))
                     continue
                 for cls in classes:
                     issues = validate_plugin_class(cls)
@@ -156,7 +164,7 @@ class PluginRegistry:
                     if not issues and not issubclass(cls, base):
                         issues.append(f"{cls.__qualname__} is returned by {hook_name} but is not a {base.__name__}")
                     if issues:
-                        problems.append(Problem(dist, module, "[index] " + "; ".join(issues)))
+                        problems.append(Problem(dist, module, "; ".join(issues)))
                         continue
                     entry = PluginEntry(kind, cls.name, cls, dist, cls.__module__)
                     previous = index[kind].get(cls.name)
@@ -168,7 +176,7 @@ class PluginRegistry:
                             f"{dist} ({cls.__module__})",
                         )
                         self._duplicates[(kind, cls.name)] = err
-                        problems.append(Problem(dist, cls.__module__, "[index] " + str(err)))
+                        problems.append(Problem(dist, cls.__module__, str(err)))
                         continue
                     index[kind][cls.name] = entry
         for plugin_name, obj in self.pm.list_name_plugin():
@@ -176,8 +184,8 @@ class PluginRegistry:
             if callable(report):
                 dist = self._origin.get(plugin_name, ("local", ""))[0]
                 for module, message in report():
-                    problems.append(Problem(dist, module, "[index] " + message))
-        self.problems = problems
+                    problems.append(Problem(dist, module, message))
+        self._index_problems = problems
         self._index = index
 
     def entries(self, kind: PluginKind | None = None) -> list[PluginEntry]:

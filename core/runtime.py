@@ -286,8 +286,13 @@ class Runtime:
             resolved_profile=resolved,
         )
         if self.output_dir is not None:
-            self.output_dir.mkdir(parents=True, exist_ok=True)
-            (self.output_dir / "profile.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+            try:
+                self.output_dir.mkdir(parents=True, exist_ok=True)
+                (self.output_dir / "profile.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+            except OSError as exc:
+                raise ConfigError(
+                    f"cannot write the run's output folder: {exc.strerror or exc}", source=str(self.output_dir)
+                ) from None
         try:
             self.bring_up()
             self._bus = ObserverBus(self.observers, threaded=not self.clock.simulated)

@@ -87,3 +87,12 @@ def test_sigterm_stops_cleanly(tmp_path):
     assert proc.returncode == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "stopped"
+
+
+def test_unwritable_output_folder_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = run_cli("run", "loopback", "--duration", "1", "--out", str(blocker / "run"), "-q")
+    assert result.returncode == 2
+    assert "cannot write the run's output folder" in result.stderr
+    assert "Traceback" not in result.stderr

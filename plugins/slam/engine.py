@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -78,6 +78,9 @@ class EngineConfig(PluginConfig):
     min_range: float = Field(0.1, ge=0)
     max_range: float = Field(30.0, gt=0, description="beams beyond this are not registered")
     scan_voxel: float = Field(0.0, ge=0, description="voxel filter of the scan before ICP (0 = off)")
+    degeneracy_ratio: float = Field(
+        0.05, ge=0, lt=1, description="ICP xy information min/max eigenvalue ratio below which the prediction "
+        "is kept along the weak axis (0 = off)")
     submap_keyframes: int = Field(20, ge=1)
     submap_voxel: float = Field(0.05, gt=0)
     icp_iterations: int = Field(25, ge=1)
@@ -162,6 +165,7 @@ class EngineStats:
     recoveries: int = 0
     floor_points: int = 0
     second_hypotheses: int = 0
+    degenerate_scans: int = 0
     loops_degenerate: int = 0
     loops_inconsistent: int = 0
     loop_attempts: int = 0
@@ -308,6 +312,8 @@ class GraphSlamEngine:
                 status = "failed"
             else:
                 pose = result.pose
+                if cfg.degeneracy_ratio > 0:
+                    pose, result = self._keep_prediction_along_weak_axis(result, predicted)
         if status in ("tilted", "failed"):
             if status == "failed":
                 self.stats.registration_failures += 1
@@ -359,6 +365,29 @@ class GraphSlamEngine:
             min_distance=cfg.icp_min_distance, huber=cfg.icp_huber, sigma=cfg.icp_sigma,
             prior=predicted if prior_info is not None else None, prior_information=prior_info,
         )
+
+    def _keep_prediction_along_weak_axis(self, result: Any, predicted: np.ndarray) -> tuple[np.ndarray, Any]:
+        """Degeneracy-aware update (Zhang, Kaess and Singh, ICRA 2016), translation only.
+
+        Along a trench the scan pins the lateral position and the heading but hardly the position
+        along the axis: the smallest eigenvalue of the ICP's xy information is a small fraction of
+        the largest. What little the scan says along that direction comes mostly from viewpoint
+        effects (where surfaces leave the field of view or the range), which pull the scan back onto
+        its keyframe. Below ``degeneracy_ratio`` the correction along that eigenvector is dropped
+        (the IMU + odometry prediction is kept there) and so is the registration factor's
+        information along it, so that in the pose graph the odometry factor carries the axis.
+        """
+        info = result.information
+        eigval, eigvec = np.linalg.eigh(info[:2, :2])
+        if eigval[1] <= 0 or eigval[0] >= self.config.degeneracy_ratio * eigval[1]:
+            return result.pose, result
+        self.stats.degenerate_scans += 1
+        e = eigvec[:, 0]
+        pose = result.pose.copy()
+        pose[:2] -= e * float(e @ (result.pose[:2] - predicted[:2]))
+        keep = np.eye(3)
+        keep[:2, :2] -= np.outer(e, e)  # P info P stays positive semi-definite
+        return pose, replace(result, pose=pose, information=keep @ info @ keep)
 
     def _recover(self, pts: np.ndarray, predicted: np.ndarray, prior_info: np.ndarray, first: Any) -> Any:
         """A poor ICP match: search a window on the submap's likelihood field, refine, keep the better."""
@@ -412,7 +441,9 @@ class GraphSlamEngine:
                 self.stats.notes.append("no IMU in the data: the tilt (AAE) test is skipped")
             return False
         ref = self.keyframes[-1].attitude
-        if cfg.aae_reference == "level":
+        if cfg.aae_reference == "level" or self._degraded:
+            # degraded: re-anchor on the next level scan; the keyframe's attitude may be the tilt
+            # that started the spell, and on level ground every scan would fail against it
             ref = _yaw_only(attitude)
         if ref is None:
             return False
@@ -667,6 +698,7 @@ class GraphSlamEngine:
             "degraded_scans": s.degraded_scans,
             "degraded_now": self._degraded,
             "recoveries": s.recoveries,
+            "degenerate_scans": s.degenerate_scans,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,
             "loop_closures": s.loop_closures,

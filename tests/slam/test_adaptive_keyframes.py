@@ -141,3 +141,45 @@ def test_floor_filter_drops_returns_where_a_pitched_scan_plane_meets_the_floor()
     assert np.isfinite(kept.ranges[behind]).all()  # beams behind point up
     near = make_scan(0.0, np.full(360, 0.5 * floor_ahead))
     assert np.isfinite(engine._drop_floor_hits(near).ranges).all()  # a wall nearer than the floor stays
+
+
+def test_a_degraded_spell_re_anchors_on_level_ground_even_after_a_tilted_keyframe() -> None:
+    # keyframes are taken at 4 and then 8 deg of pitch (each within theta of the one before);
+    # back on level ground every scan is 8 deg from that keyframe: the engine must re-anchor
+    # against gravity once degraded instead of failing for the rest of the run
+    n = 80
+    poses = _path(n)
+    pitch = [math.radians(4.0) if 10 <= k < 20 else math.radians(8.0) if 20 <= k < 30 else 0.0 for k in range(n)]
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
+    degraded_seen = []
+    for m in drive(poses, room_segments(), pitch=pitch):
+        if isinstance(m, LaserScan):
+            slam.add_scan(m)
+            degraded_seen.append(slam.degraded())
+        elif isinstance(m, ImuSample):
+            slam.add_imu(m)
+        else:
+            slam.add_odometry(m)
+    m = slam.metrics()
+    assert m["degraded_spells"] == 1
+    assert m["tilt_failures"] == 10  # K failures, then the first level scan re-anchors
+    assert degraded_seen[30 + 9] is True and not any(degraded_seen[30 + 11:])
+
+
+def test_along_a_featureless_corridor_the_pose_follows_odometry_not_a_robot_fixed_return() -> None:
+    # walls only, no end wall in range, and a return that moves with the robot (what a scan plane
+    # meeting the floor 4 m ahead looks like): the matcher would pin every scan to its keyframe
+    poses = [Pose2D(15.0 + 0.05 * k, 0.0, 0.0) for k in range(100)]
+    msgs = drive(poses, corridor_segments(length=40.0, brackets=False))
+    for m in msgs:
+        if isinstance(m, LaserScan):
+            ahead = np.abs(m.angles) < math.radians(4.0)
+            m.ranges[ahead] = (4.0 / np.cos(m.angles[ahead])).astype(np.float32)
+    ends = {}
+    for ratio in (0.05, 0.0):
+        slam = _make(AdaptiveSlam, loop_closure=False, degeneracy_ratio=ratio)
+        _feed(slam, msgs)
+        ends[ratio] = (slam.trajectory()[-1].pose.x, slam.metrics()["degenerate_scans"])
+    travelled = poses[-1].x - poses[0].x
+    assert abs(ends[0.05][0] - travelled) < 0.05 and ends[0.05][1] > 50
+    assert ends[0.0][0] < travelled - 1.0  # without the degeneracy test the pose sticks

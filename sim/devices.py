@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -56,6 +57,8 @@ from trenchbot.sim.sensors import (
 )
 from trenchbot.sim.simulator import Simulation, make_scan
 
+log = logging.getLogger("trenchbot.sim.devices")
+
 
 class TrenchSim(Device):
     """The trench simulator (world, robot physics); publishes ground truth as frame 'ground_truth'."""
@@ -92,9 +95,21 @@ class TrenchSim(Device):
             history_s=c.history_s,
         )
         self._gt_n = 0
+        self.before_advance: list[Callable[[float], None]] = []
+
+    def advance_to(self, until: float) -> None:
+        """Step the simulation to ``until``; every fake advances it through here.
+
+        The hooks in :attr:`before_advance` run first with the target time, so that a device can
+        act at a moment inside the step (the chassis watchdog cuts the tracks at its deadline,
+        not at the next control tick).
+        """
+        for hook in list(self.before_advance):
+            hook(until)
+        self.sim.advance_to(until)
 
     def read(self, until: float) -> Sequence[Message]:
-        self.sim.advance_to(until)
+        self.advance_to(until)
         out: list[Message] = []
         rate = self.config.ground_truth_rate_hz
         if rate <= 0:
@@ -149,7 +164,8 @@ class _SimFake(Device):
 
     def _due(self, rate: float, until: float) -> list[float]:
         """Stamps n / rate not yet produced, up to ``until``."""
-        self.sim.advance_to(until)
+        _ = self.sim  # a DeviceError if the simulator is not configured
+        self._sim_device.advance_to(until)
         stamps = []
         while (self._n + 1) / rate <= until + 1e-9:
             self._n += 1
@@ -308,7 +324,14 @@ class FakeImu(_SimFake):
 
 
 class FakeChassis(_SimFake, Actuator):
-    """Simulated tracked chassis: track commands drive the sim robot; odometry from its encoders."""
+    """Simulated tracked chassis: track commands drive the sim robot; odometry from its encoders.
+
+    Watchdog, as on the controller board: a command that moves the tracks holds for ``watchdog_s``
+    of simulated time; when no further command has come by then, the tracks are commanded to zero
+    at that moment (the simulator's deceleration limit then brings the robot to rest), the stop is
+    counted, logged once (one warning per stall, however long it lasts) and reported under
+    ``chassis`` in the run's summary. The next command re-arms it.
+    """
 
     name: ClassVar[str] = "fake-chassis"
 
@@ -317,6 +340,9 @@ class FakeChassis(_SimFake, Actuator):
         ticks_per_metre: float = Field(4000.0, gt=0, description="encoder resolution at the track")
         scale_error_left: float = Field(0.004, description="encoder scale error of the left track (fraction)")
         scale_error_right: float = Field(-0.003, description="encoder scale error of the right track (fraction)")
+        watchdog_s: float | None = Field(
+            0.5, gt=0, description="stop the tracks when no command has come for this long (simulated s); null = off"
+        )
         frame_id: str = "odom"
 
     config: Config
@@ -328,6 +354,16 @@ class FakeChassis(_SimFake, Actuator):
         self._ticks = (self._count(s.enc_left, self.config.scale_error_left), self._count(s.enc_right, self.config.scale_error_right))
         self.commands: list[TrackCommand] = []
         self.stops = 0
+        self.watchdog_stops = 0
+        self.watchdog_times: list[float] = []  # simulated time of each watchdog stop
+        self._deadline: float | None = None  # when the watchdog stops the tracks, if no command comes first
+        self._sim_device.before_advance.append(self._watchdog)
+
+    def on_close(self) -> None:
+        sim_device = getattr(self, "_sim_device", None)
+        hooks = getattr(sim_device, "before_advance", [])
+        if self._watchdog in hooks:
+            hooks.remove(self._watchdog)
 
     def _count(self, metres: float, error: float) -> int:
         return math.floor(metres * (1 + error) * self.config.ticks_per_metre)
@@ -335,11 +371,43 @@ class FakeChassis(_SimFake, Actuator):
     def send(self, command: TrackCommand) -> None:
         self.commands.append(command)
         self.sim.command(command.left, command.right)
+        timeout = self.config.watchdog_s
+        moving = command.left != 0.0 or command.right != 0.0
+        self._deadline = self.sim.time + timeout if timeout is not None and moving else None
 
     def stop(self) -> None:
         self.stops += 1
+        self._deadline = None
         with contextlib.suppress(DeviceError):
             self.sim.command(0.0, 0.0)
+
+    def _watchdog(self, until: float) -> None:
+        """Before the simulator steps to ``until``: past the deadline, stop the tracks at the deadline."""
+        deadline = self._deadline
+        if deadline is None or deadline > until + 1e-9:
+            return
+        self._deadline = None
+        self.sim.advance_to(deadline)
+        self.sim.command(0.0, 0.0)
+        self.watchdog_stops += 1
+        self.watchdog_times.append(round(deadline, 3))
+        last = self.commands[-1] if self.commands else None
+        log.warning(
+            "%s: no track command for %.2f s (last: left %.3f, right %.3f m/s): watchdog stopped the tracks at t = %.2f s",
+            self.instance_id, self.config.watchdog_s, last.left if last else 0.0, last.right if last else 0.0, deadline,
+        )
+
+    def report(self) -> dict[str, Any]:
+        """summary.json ``chassis``: commands received, stop() calls, watchdog timeout, stops and their times."""
+        return {
+            "chassis": {
+                "commands": len(self.commands),
+                "stops": self.stops,
+                "watchdog_s": self.config.watchdog_s,
+                "watchdog_stops": self.watchdog_stops,
+                "watchdog_stop_times_s": self.watchdog_times[:20],
+            }
+        }
 
     def read(self, until: float) -> Sequence[Message]:
         c = self.config

@@ -73,7 +73,8 @@ def test_chassis_commands_move_the_robot_and_odometry_follows_the_encoders():
     context = RuntimeContext(seed=4)
     sim = TrenchSim({"world": "straight-10", "slip_noise": 0.0}, context=context, instance_id="sim")
     context.instances["sim"] = sim
-    chassis = FakeChassis({"scale_error_left": 0.0, "scale_error_right": 0.0}, context=context, instance_id="chassis")
+    chassis = FakeChassis({"scale_error_left": 0.0, "scale_error_right": 0.0, "watchdog_s": None}, context=context,
+                          instance_id="chassis")
     sim.setup()
     chassis.setup()
     chassis.send(TrackCommand(0.0, 0.2, 0.2))

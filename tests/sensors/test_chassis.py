@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import struct
 import time
@@ -85,8 +86,10 @@ def test_driver_configures_the_board_and_drives(fakes: list[Any], wall_context: 
         dev.stop()
         wait_for(lambda: not fake.moving)
         odo += dev.read(math.inf)
+        watchdogs = (dev.watchdog_stops, dev.board_watchdog_stops)
     finally:
         dev.close()
+    assert watchdogs == (0, 0)  # commands kept coming, then an orderly stop: neither watchdog stopped anything
     assert all(isinstance(m, WheelOdometry) for m in odo)
     last = odo[-1]
     moved = fake.ticks[0] / 4000
@@ -133,19 +136,45 @@ def test_board_watchdog_stops_the_tracks_when_commands_stop(fakes: list[Any]) ->
         link.close()
 
 
-def test_host_watchdog_sends_zero_when_the_runtime_goes_quiet(fakes: list[Any], wall_context: RuntimeContext) -> None:
+def test_host_watchdog_sends_zero_when_the_runtime_goes_quiet(
+    fakes: list[Any], wall_context: RuntimeContext, caplog: pytest.LogCaptureFixture
+) -> None:
     fake = start(fakes, watchdog_ms=2000)  # the board alone would let the tracks run for 2 s
     dev = SerialChassis({"port": fake.port, "command_timeout_s": 0.2, "keepalive_hz": 20}, context=wall_context)
     try:
         dev.setup()
-        dev.send(TrackCommand(0.0, 0.3, 0.3))
-        wait_for(lambda: fake.target == [300.0, 300.0], timeout=1.0)
-        t0 = time.monotonic()
-        wait_for(lambda: fake.target == [0.0, 0.0], timeout=1.5)
-        assert time.monotonic() - t0 < 0.5
+        with caplog.at_level(logging.WARNING, logger="trenchbot.sensors.chassis"):
+            dev.send(TrackCommand(0.0, 0.3, 0.3))
+            wait_for(lambda: fake.target == [300.0, 300.0], timeout=1.0)
+            t0 = time.monotonic()
+            wait_for(lambda: fake.target == [0.0, 0.0], timeout=1.5)
+            assert time.monotonic() - t0 < 0.5
+            time.sleep(0.5)  # stays quiet: still one stop, one log line
         assert fake.watchdog_trips == 0
         keepalives = [f for f in fake.frames if f.kind == p.SET_SPEED and p.decode_set_speed(f) == (300, 300)]
         assert len(keepalives) >= 2  # the last command was repeated while it was fresh
+        assert (dev.watchdog_stops, dev.board_watchdog_stops) == (1, 0)
+        report = dev.report()["chassis"]
+        assert report["watchdog_stops"] == 1 and report["watchdog_s"] == 0.2 and len(report["watchdog_stop_times_s"]) == 1
+        assert len([r for r in caplog.records if "watchdog stopped the tracks" in r.getMessage()]) == 1
+        dev.send(TrackCommand(0.0, 0.3, 0.3))  # the next command re-arms it
+        wait_for(lambda: dev.watchdog_stops == 2, timeout=1.5)
+    finally:
+        dev.close()
+
+
+def test_a_board_watchdog_stop_while_the_host_commands_is_counted(fakes: list[Any], wall_context: RuntimeContext) -> None:
+    # the keep-alive (1 Hz) is slower than the board's watchdog (150 ms): the board stops the tracks between
+    # keep-alives although the host's command is still fresh
+    fake = start(fakes, watchdog_ms=150)
+    dev = SerialChassis({"port": fake.port, "watchdog_ms": 150, "command_timeout_s": 3.0, "keepalive_hz": 1.0},
+                        context=wall_context)
+    try:
+        dev.setup()
+        dev.send(TrackCommand(0.0, 0.2, 0.2))
+        wait_for(lambda: dev.board_watchdog_stops >= 1, timeout=3.0)
+        assert fake.watchdog_trips >= 1 and dev.watchdog_stops == 0
+        assert dev.report()["chassis"]["board_watchdog_stops"] == dev.board_watchdog_stops
     finally:
         dev.close()
 

@@ -6,14 +6,21 @@ and keeps the link alive: it repeats the last command every ``1 / keepalive_hz``
 watchdog stays fed while the runtime is commanding, and sends zero speeds once no ``send`` has
 arrived for ``command_timeout_s`` (a host-side watchdog on top of the board's). ``stop()`` writes
 STOP at once from any state and never raises.
+
+Both watchdogs are counted and reported under ``chassis`` in the run's summary, each stall logged
+once: ``watchdog_stops`` when the host watchdog stopped a moving command (the controller went
+quiet), ``board_watchdog_stops`` when the board's STATUS raised its watchdog flag while the host
+was still commanding motion (SET_SPEED frames lost on the link, or a keep-alive slower than the
+board's ``watchdog_ms``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from pydantic import Field
 from trenchbot.core.errors import DeviceDisconnected, DeviceError, DeviceTimeout, ProtocolError
@@ -24,6 +31,8 @@ from trenchbot.plugins.sensors.chassis import protocol as p
 from trenchbot.plugins.sensors.chassis.odometry import TrackOdometry
 from trenchbot.plugins.sensors.serial_link import SerialLink
 from trenchbot.plugins.sensors.threaded import ThreadedDevice
+
+log = logging.getLogger("trenchbot.sensors.chassis")
 
 
 class ChassisClient:
@@ -83,8 +92,12 @@ class SerialChassis(ThreadedDevice, Actuator):
         self.commands_sent = 0
         self.stops_sent = 0
         self.last_status: p.Status | None = None
+        self.watchdog_stops = 0  # host watchdog: a moving command went stale
+        self.board_watchdog_stops = 0  # the board's watchdog flag came up while the host was commanding motion
+        self.watchdog_times: list[float] = []  # run clock of each stop, host or board
         self._command = TrackCommand(0.0, 0.0, 0.0)
         self._command_time = -1.0
+        self._moving_since = 0.0
         self.link = SerialLink(c.port, c.baudrate, timeout=0.02, what=f"chassis {self.instance_id!r} (chassis-serial)")
         self.client = ChassisClient(self.link, timeout=c.response_timeout_s)
         self.client.send(p.stop())
@@ -131,10 +144,42 @@ class SerialChassis(ThreadedDevice, Actuator):
     def send(self, command: TrackCommand) -> None:
         if self.state is not LifecycleState.ACTIVE or self.client is None:
             raise DeviceError(f"chassis {self.instance_id!r}: send() while {self.state.value}, not active")
+        now = time.monotonic()
+        if not self._moving_command(now):
+            self._moving_since = now  # start of this stretch of motion commands
         self._command = command
-        self._command_time = time.monotonic()
+        self._command_time = now
         self.client.send(self._speed_frame(command))
         self.commands_sent += 1
+
+    def _moving_command(self, now: float) -> bool:
+        """The host is commanding motion: a non-zero command younger than ``command_timeout_s``."""
+        c = self._command
+        fresh = self._command_time >= 0 and now - self._command_time <= self.config.command_timeout_s
+        return fresh and (c.left != 0.0 or c.right != 0.0)
+
+    def _board_should_be_fed(self, now: float) -> bool:
+        """Motion has been commanded long enough that a working link keeps the board's watchdog fed.
+
+        (A flagged STATUS in the first ``watchdog_ms`` after the host starts commanding is the board's
+        flag from before, not a new stop.)"""
+        settle = self.config.watchdog_ms / 1000.0 + 2.0 / self.config.status_hz
+        return self._moving_command(now) and now - self._moving_since > settle
+
+    def report(self) -> dict[str, Any]:
+        """summary.json ``chassis``: commands, stops, both watchdogs' settings and the stops they made."""
+        c = self.config
+        return {
+            "chassis": {
+                "commands": self.commands_sent,
+                "stops": self.stops_sent,
+                "watchdog_s": c.command_timeout_s,
+                "board_watchdog_ms": c.watchdog_ms,
+                "watchdog_stops": self.watchdog_stops,
+                "board_watchdog_stops": self.board_watchdog_stops,
+                "watchdog_stop_times_s": self.watchdog_times[:20],
+            }
+        }
 
     def stop(self) -> None:
         """STOP now; from any state, never raises (the port may already be gone)."""
@@ -156,6 +201,7 @@ class SerialChassis(ThreadedDevice, Actuator):
         last_status = time.monotonic()
         next_keepalive = time.monotonic()
         stale_sent = False
+        board_tripped = False
         while not stop.is_set():
             try:
                 frames = self.client.frames()
@@ -168,6 +214,13 @@ class SerialChassis(ThreadedDevice, Actuator):
                     except ProtocolError:
                         continue
                     self.last_status = status
+                    tripped = bool(status.flags & p.FLAG_WATCHDOG)
+                    if tripped and not board_tripped and self._board_should_be_fed(time.monotonic()):
+                        self._count_stop("board", clock.now(),
+                                         f"the board's watchdog ({c.watchdog_ms} ms) stopped the tracks while the host "
+                                         f"was commanding them (SET_SPEED lost, or keepalive_hz {c.keepalive_hz:g} too "
+                                         f"slow for it)")
+                    board_tripped = tripped
                     if status.flags & p.FLAG_ENCODERS_RESET:
                         self.odometry.reset_counts()
                     self.publish(self.odometry.update(status.board_ms, status.left_ticks, status.right_ticks,
@@ -187,6 +240,19 @@ class SerialChassis(ThreadedDevice, Actuator):
                 elif not stale_sent:
                     self.client.send(p.set_speed(0, 0))  # host watchdog: commands stopped coming
                     stale_sent = True
+                    last = self._command
+                    if self._command_time >= 0 and (last.left != 0.0 or last.right != 0.0):
+                        self._count_stop("host", clock.now(),
+                                         f"no track command for {c.command_timeout_s:g} s (last: left {last.left:.3f}, "
+                                         f"right {last.right:.3f} m/s): watchdog stopped the tracks")
+
+    def _count_stop(self, which: str, now: float, message: str) -> None:
+        if which == "host":
+            self.watchdog_stops += 1
+        else:
+            self.board_watchdog_stops += 1
+        self.watchdog_times.append(round(now, 3))
+        log.warning("chassis %r: %s at t = %.2f s", self.instance_id, message, now)
 
 
 PLUGINS = [SerialChassis]

@@ -3,7 +3,9 @@ description: >
   Every grid planner on every MovingAI scenario file in the shared data (a seeded sample of queries
   per file and seed): share of octile-optimal lengths (relative error <= 1e-5, no corner cutting),
   illegal paths, corner cuts, length / optimal and the median time per query.
+  `trenchbot eval movingai` is a shortcut for this suite (A* and Dijkstra on every query by default).
 task: trenchbot.evaluation.adapters.planners:run_movingai_file
+revision: 1  # 1: the counts found / optimal_matches and length_ratio_max among the metrics
 params:
   sample: 20
 axes:

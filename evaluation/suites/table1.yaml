@@ -1,16 +1,20 @@
 suite: table1
 description: >
-  The paper's Table 1: forward A* against improved A*, RRT and Dijkstra on the three trench-like
-  grid scenes of trenchbot.plugins.planners.scenes (same size, start and goal). Per planner, scene
-  and seed: median planning time over the timed repeats (after one warm-up), inflection points of
-  the planner's own path, and collision risk (high = corner cut, collision on the costmap, or
-  clearance below the inscribed radius + one cell). Only RRT depends on the seed; the seeds of the
-  deterministic planners repeat the timing.
+  The paper's Table 1: forward A* against improved A*, RRT and Dijkstra on the three trench scenes
+  of trenchbot.plugins.planners.scenes (ground-truth grids of three simulated trench worlds with
+  scenes: sim, or three drawn grids with scenes: grid; same size, start and goal). Per planner,
+  scene and seed: median planning time over the timed repeats (after one warm-up), inflection
+  points and collision risk of the planner's own path and of the same path after the shared
+  smoothing step (high risk = corner cut, collision on the costmap, or clearance below the inscribed
+  radius + one cell). Only RRT depends on the seed; the seeds of the deterministic planners repeat
+  the timing. `trenchbot eval table1` is a shortcut for this suite.
 task: trenchbot.evaluation.adapters.planners:run_table1_cell
+revision: 1  # 1: smoothed-path metrics and the scenes parameter
 params:
   repeats: 5
   smooth: false
   scene_seed: 0
+  scenes: sim
 axes:
   planner:
     values: [forward-astar, improved-astar, rrt, dijkstra]
@@ -21,6 +25,8 @@ metrics:
   - {name: time_ms, label: planning time, unit: ms, better: lower}
   - {name: inflections, label: inflection points, better: lower}
   - {name: high_risk, label: high collision risk (share of runs), better: lower}
+  - {name: inflections_smoothed, label: inflection points after the shared smoothing, better: lower}
+  - {name: high_risk_smoothed, label: high collision risk after the shared smoothing (share of runs), better: lower}
   - {name: length_m, label: path length, unit: m, better: lower}
   - {name: corner_cuts, label: corner cuts, better: lower}
   - {name: min_clearance_m, label: minimum clearance, unit: m, better: higher}

@@ -1,10 +1,14 @@
-"""``trenchbot plan`` (MovingAI scenarios or a ROS map), ``trenchbot eval movingai`` and ``trenchbot eval table1``."""
+"""``trenchbot plan`` (MovingAI scenarios or a ROS map), ``trenchbot eval movingai`` and ``trenchbot eval table1``.
+
+The two ``eval`` commands are shortcuts for the evaluation harness's suites ``planners-movingai``
+and ``table1`` (``trenchbot eval run suite:NAME``): their options become overrides of the suite,
+so they resume like any sweep and share run ids with it.
+"""
 
 from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -161,70 +165,166 @@ def register_commands(app: typer.Typer) -> None:
 
     @evaluation.command("movingai")
     def movingai_cmd(
-        data: Annotated[Path, typer.Option("--data", help="folder with maps/ and scen/")] = Path("../shared/data/movingai"),
-        planners: Annotated[list[str] | None, typer.Option("--planner", "-p", help="repeatable; default astar and dijkstra")] = None,
+        data: Annotated[Path | None, typer.Option(
+            "--data", help="Folder with maps/ and scen/ (default: the suite's scenario files in the shared data, "
+                           "$TRENCHBOT_SHARED_DATA/movingai).")] = None,
+        planners: Annotated[list[str] | None, typer.Option(
+            "--planner", "-p", help="Planner (repeatable; default astar and dijkstra).")] = None,
         sets: SetParams = None,
-        sample: Annotated[int | None, typer.Option("--sample", min=1, help="seeded sample per file (default: all)")] = None,
-        seed: Annotated[int, typer.Option("--seed")] = 0,
-        as_json: Annotated[bool, typer.Option("--json")] = False,
+        sample: Annotated[int | None, typer.Option(
+            "--sample", min=1, help="A seeded sample of N queries per file (default: every query).")] = None,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the sample and of RRT.")] = 0,
+        out: Annotated[Path, typer.Option("--out", "-o", help="Sweep folder (results, report).")] = MOVINGAI_OUT,
+        workers: Annotated[int | None, typer.Option("--workers", "-j", help="Runs in parallel (default: CPUs).")] = None,
+        as_json: Annotated[bool, typer.Option("--json", help="One JSON object per planner and file.")] = False,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     ) -> None:
         """Check planners on every scenario file: optimal length (rel. error <= 1e-5) and legal paths.
 
-        Exit status 1 when an optimal planner (astar, dijkstra) misses the optimum or a path is illegal.
+        A shortcut for `trenchbot eval run suite:planners-movingai` (one run per planner and file; the
+        options become overrides of the suite): resumable, finished runs are skipped when it is run
+        again. Prints one line per planner and file; the harness's report is in OUT/report. Exit
+        status 1 when an optimal planner (astar, dijkstra) misses the optimum, a query is not
+        solved, a path is illegal or a run failed; 130 when interrupted (run it again to resume).
         """
-        from trenchbot.plugins.planners.scenarios import map_for_scen, run_scenario
+        from trenchbot.evaluation.cli import run_suite
+        from trenchbot.evaluation.store import ResultStore
 
-        scen_dir = data / "scen"
-        files = sorted(scen_dir.glob("*.scen")) if scen_dir.is_dir() else []
-        if not files:
-            raise ConfigError("no .scen files", source=str(scen_dir))
+        names = list(planners or ["astar", "dijkstra"])
         params = parse_sets(sets)
+        for name in dict.fromkeys(names):  # bad planner parameters: one error now, not one per run
+            make_planner(name, params, seed)
+        overrides = movingai_overrides(data=data, planners=names, params=params, sample=sample, seed=seed)
+        outcome, report_dir = run_suite(MOVINGAI_SUITE, out=out, workers=workers, overrides=overrides, quiet=quiet)
+        _echo_outcome(outcome, report_dir)
+        store = ResultStore(out)
         rows = []
-        bad = False
-        for name in planners or ["astar", "dijkstra"]:
-            planner = make_planner(name, params, seed)
-            for scen in files:
-                summary = run_scenario(planner, map_for_scen(scen, data / "maps"), scen, sample=sample, seed=seed).as_dict()
-                rows.append(summary)
-                exact = name in ("astar", "dijkstra")
-                failed = summary["illegal"] > 0 or summary["found"] < summary["queries"]
-                failed |= exact and summary["optimal_matches"] < summary["queries"]
-                bad |= failed
-                if not as_json:
-                    typer.echo(
-                        f"{name:15s} {scen.name:34s} {summary['queries']:6d} queries  found {summary['found']:6d}  "
-                        f"optimal {summary['optimal_matches']:6d}  max rel err {summary['max_rel_error']:.1e}  "
-                        f"illegal {summary['illegal']}  cuts {summary['corner_cuts']}  "
-                        f"ratio {summary['length_ratio_mean']:.4f}/{summary['length_ratio_max']:.4f}  "
-                        f"fallbacks {summary['fallbacks']}  median {summary['median_ms']:.3f} ms"
-                        + ("  FAIL" if failed else "")
-                    )
-                    sys.stdout.flush()
+        bad = outcome.failed > 0
+        for run in store.read_manifest()["runs"]:
+            point = run["point"]
+            result = store.read_result(run["run_id"])
+            row: dict[str, Any] = {"planner": point["planner"], "scen": point["scen"], "seed": run["seed"]}
+            if result is None:
+                error = store.read_error(run["run_id"]) or {}
+                row["error"] = str(error.get("error") or "not run (interrupted)")
+                failed = True
+            else:
+                row.update(result["metrics"])
+                failed = movingai_failed(point["planner"], result["metrics"])
+            bad |= failed
+            row["fail"] = failed
+            rows.append(row)
+            if not as_json:
+                typer.echo(_movingai_line(row))
         if as_json:
             typer.echo(json.dumps(rows, indent=2))
+        if outcome.interrupted:
+            raise typer.Exit(130)
         if bad:
             raise typer.Exit(1)
 
     @evaluation.command("table1")
     def table1_cmd(
-        seeds: Annotated[int, typer.Option("--seeds", min=1, help="RRT seeds per scene")] = 30,
-        repeats: Annotated[int, typer.Option("--repeats", min=1, help="timed runs per deterministic planner")] = 20,
-        seed: Annotated[int, typer.Option("--seed", help="scene seed")] = 0,
-        out: Annotated[Path | None, typer.Option("--out", "-o", help="write the table as JSON")] = None,
-        png: Annotated[Path | None, typer.Option("--png", help="draw the scenes and paths")] = None,
-        scenes: Annotated[str, typer.Option("--scenes", help="sim (simulated trench worlds) | grid (drawn grids)")] = "sim",
+        seeds: Annotated[int, typer.Option(
+            "--seeds", min=1, help="Seeds per planner and scene: RRT's random tree; the deterministic planners "
+                                   "repeat the timing (the suite's seeds.count).")] = 10,
+        repeats: Annotated[int, typer.Option(
+            "--repeats", min=1, help="Timed plans per run after one warm-up; the run's time is their median "
+                                     "(params.repeats).")] = 5,
+        seed: Annotated[int, typer.Option("--seed", help="Scene seed: obstacle placement (params.scene_seed).")] = 0,
+        scenes: Annotated[str, typer.Option(
+            "--scenes", help="sim (simulated trench worlds) | grid (drawn grids) (params.scenes).")] = "sim",
+        out: Annotated[Path, typer.Option(
+            "--out", "-o", help="Sweep folder: results, report/, table1.md, table1.json.")] = TABLE1_OUT,
+        png: Annotated[Path | None, typer.Option("--png", help="Also draw the scenes and paths.")] = None,
+        workers: Annotated[int | None, typer.Option("--workers", "-j", help="Runs in parallel (default: CPUs).")] = None,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     ) -> None:
         """The paper's Table 1 on three trench scenes: time, inflection points, collision risk.
 
-        Scenes: ground-truth grids of three simulated trench worlds (same layout, size, start and
-        goal; different seeded obstacles), or with --scenes grid three drawn trench grids.
+        A shortcut for `trenchbot eval run suite:table1` (4 planners x 3 scenes x SEEDS runs; the
+        options become overrides of the suite): resumable, finished runs are skipped when it is run
+        again. Scenes: ground-truth grids of three simulated trench worlds (same layout, size, start
+        and goal; different seeded obstacles), or with --scenes grid three drawn trench grids.
+        Prints the table and writes it to OUT/table1.md (ours beside the paper's) and OUT/table1.json;
+        the harness's report is in OUT/report. Exit status 1 when a run failed, 130 when interrupted.
         """
-        from trenchbot.plugins.planners.table1 import format_table, run_table1
+        from trenchbot.plugins.planners.table1 import format_table, run_table1_suite
 
-        if scenes not in ("sim", "grid"):
-            raise ConfigError(f"--scenes must be sim or grid, got {scenes!r}")
-        table = run_table1(rrt_seeds=seeds, repeats=repeats, scene_seed=seed, png=png, source=scenes)
+        outcome, table = run_table1_suite(out, seeds=seeds, repeats=repeats, scene_seed=seed, source=scenes,
+                                          workers=workers, quiet=quiet, png=png)
+        _echo_outcome(outcome, None if table is None else out / "report")
+        if table is None:
+            raise typer.Exit(130)
         typer.echo(format_table(table))
-        if out is not None:
-            out.write_text(json.dumps(table, indent=2, default=float))
-            typer.echo(f"written: {out}")
+        typer.echo(f"wrote {out / 'table1.md'} and {out / 'table1.json'}" + (f"; drawing: {png}" if png else ""))
+        if outcome.failed:
+            raise typer.Exit(1)
+
+
+MOVINGAI_SUITE = "suite:planners-movingai"
+MOVINGAI_OUT = Path("runs") / "eval" / "planners-movingai"
+TABLE1_OUT = Path("runs") / "eval" / "table1"
+EXACT_PLANNERS = ("astar", "dijkstra")
+
+
+def scenario_files(data: Path) -> dict[str, dict[str, str]]:
+    """Every ``scen/*.scen`` under ``data`` with the map it names (in ``maps/``), as the suite's file groups."""
+    from trenchbot.plugins.planners.scenarios import map_for_scen
+
+    scen_dir = data / "scen"
+    files = sorted(scen_dir.glob("*.scen")) if scen_dir.is_dir() else []
+    if not files:
+        raise ConfigError("no .scen files", source=str(scen_dir))
+    groups: dict[str, dict[str, str]] = {}
+    for scen in files:
+        label = scen.name.removesuffix(".scen").removesuffix(".map")
+        groups[label] = {"scen": str(scen.resolve()), "map": str(map_for_scen(scen, data / "maps").resolve())}
+    return groups
+
+
+def movingai_overrides(*, data: Path | None, planners: list[str], params: dict[str, Any], sample: int | None,
+                       seed: int) -> list[str]:
+    """The ``trenchbot eval movingai`` options as overrides of the ``planners-movingai`` suite."""
+    sets = [f"axes.planner.values={json.dumps(planners)}", f"params.sample={json.dumps(sample)}", f"seeds=[{seed}]"]
+    if params:
+        sets.append(f"params.planner_params={json.dumps(params)}")
+    if data is not None:
+        sets.append(f"axes.scen.values={json.dumps(scenario_files(data))}")
+    return sets
+
+
+def movingai_failed(planner: str, metrics: dict[str, Any]) -> bool:
+    """An illegal path or an unsolved query; for an optimal planner also a length off the optimum."""
+    queries = int(metrics.get("queries") or 0)
+    failed = int(metrics.get("illegal") or 0) > 0 or int(metrics.get("found") or 0) < queries
+    if planner in EXACT_PLANNERS:
+        failed |= int(metrics.get("optimal_matches") or 0) < queries
+    return failed
+
+
+def _movingai_line(row: dict[str, Any]) -> str:
+    head = f"{row['planner']:15s} {row['scen']:34s}"
+    if "error" in row:
+        return f"{head} FAILED RUN: {row['error']}"
+
+    def num(key: str, fmt: str) -> str:
+        value = row.get(key)
+        return "-" if value is None else format(value, fmt)
+
+    return (f"{head} {row['queries']:6d} queries  found {row['found']:6d}  optimal {row['optimal_matches']:6d}  "
+            f"max rel err {num('max_rel_error', '.1e')}  illegal {row['illegal']}  cuts {row['corner_cuts']}  "
+            f"ratio {num('length_ratio_mean', '.4f')}/{num('length_ratio_max', '.4f')}  fallbacks {row['fallbacks']}  "
+            f"median {num('median_ms', '.3f')} ms" + ("  FAIL" if row["fail"] else ""))
+
+
+def _echo_outcome(outcome: Any, report_dir: Path | None) -> None:
+    """The harness's summary line (stderr), as ``trenchbot eval run`` prints it."""
+    where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
+             else "(nothing to run)")
+    typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
+               f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}; sweep in {outcome.out_dir}", err=True)
+    if report_dir is not None:
+        typer.echo(f"report: {report_dir / 'summary.md'}", err=True)
+    if outcome.interrupted:
+        typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)

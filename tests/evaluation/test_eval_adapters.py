@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from trenchbot.core.errors import ConfigError
 from trenchbot.evaluation.adapters.runtime import flatten, run_profile
 from trenchbot.evaluation.adapters.slam import run_slam_file
 from trenchbot.evaluation.engines import InlineEngine
@@ -37,10 +38,17 @@ def test_table1_cell_and_movingai_file(shared_data, tmp_path):
 
     cell = run_table1_cell(job(tmp_path, planner="forward-astar", scene=2, repeats=2))
     assert cell["found"] and cell["inflections"] >= 1 and cell["time_ms"] > 0 and cell["high_risk"] is False
+    assert cell["scene_name"] == "sim-posts" and cell["inflections_smoothed"] == cell["inflections"]
+    raw = run_table1_cell(job(tmp_path, planner="dijkstra", scene=1, repeats=1, scenes="grid"))
+    assert raw["scene_name"] == "L-bend" and raw["found_smoothed"]
+    assert raw["inflections_smoothed"] < raw["inflections"]  # the shared smoothing step on the same path
+    with pytest.raises(ConfigError, match="scenes must be sim or grid"):
+        run_table1_cell(job(tmp_path, planner="dijkstra", scenes="moon"))
     scen = shared_data / "movingai" / "scen" / "maze-32-32-2-even-1.scen"
     files = {"scen": str(scen), "map": str(shared_data / "movingai" / "maps" / "maze-32-32-2.map")}
     metrics = run_movingai_file(job(tmp_path, planner="astar", scen=files, sample=10))
     assert metrics["queries"] == 10 and metrics["optimal_fraction"] == 1.0 and metrics["illegal"] == 0
+    assert metrics["found"] == metrics["optimal_matches"] == 10 and metrics["length_ratio_max"] == pytest.approx(1.0)
 
 
 @pytest.mark.slow

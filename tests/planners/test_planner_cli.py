@@ -1,4 +1,4 @@
-"""`trenchbot plan` (MovingAI and ROS maps), `trenchbot eval movingai` and `trenchbot eval table1`."""
+"""`trenchbot plan` (MovingAI and ROS maps), `trenchbot eval movingai` and `trenchbot eval table1` (suite shortcuts)."""
 
 from __future__ import annotations
 
@@ -105,36 +105,94 @@ def test_plan_ros_map_bad_points(tmp_path, capsys):
     assert "no path" in capsys.readouterr().out
 
 
-def test_eval_movingai_on_a_small_copy(movingai, tmp_path, capsys):
+def test_eval_movingai_is_the_suite_on_one_file_and_resumes(movingai, tmp_path, capsys):
     (tmp_path / "maps").mkdir()
     (tmp_path / "scen").mkdir()
-    for name in ("arena.map", "maze-32-32-2.map"):
-        (tmp_path / "maps" / name).write_bytes((movingai / "maps" / name).read_bytes())
-    for name in ("arena.map.scen", "maze-32-32-2-even-1.scen"):
-        (tmp_path / "scen" / name).write_bytes((movingai / "scen" / name).read_bytes())
-    assert main(["eval", "movingai", "--data", str(tmp_path), "--sample", "30"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 4 and not any("FAIL" in line for line in lines)
-    assert main(["eval", "movingai", "--data", str(tmp_path / "maps")]) == 2
+    (tmp_path / "maps" / "maze-32-32-2.map").write_bytes((movingai / "maps" / "maze-32-32-2.map").read_bytes())
+    scen = "maze-32-32-2-even-1.scen"
+    (tmp_path / "scen" / scen).write_bytes((movingai / "scen" / scen).read_bytes())
+    out = tmp_path / "sweep"
+    args = ["eval", "movingai", "--data", str(tmp_path), "--sample", "30", "--out", str(out), "-j", "1", "-q"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    lines = captured.out.splitlines()
+    assert len(lines) == 2 and not any("FAIL" in line for line in lines)
+    assert lines[0].startswith("astar") and "30 queries  found     30  optimal     30" in lines[0]
+    assert "2 runs planned: 0 already done, 2 finished" in captured.err
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["spec"]["suite"] == "planners-movingai" and (out / "report" / "summary.md").is_file()
+    assert main(args) == 0  # resumed: nothing left to run, the same lines
+    again = capsys.readouterr()
+    assert "2 runs planned: 2 already done, 0 finished" in again.err and again.out.splitlines() == lines
+    # improved A* cuts corners: illegal MovingAI paths, exit status 1
+    assert main([*args, "-p", "improved-astar"]) == 1
+    assert "FAIL" in capsys.readouterr().out
+    assert main(["eval", "movingai", "--data", str(tmp_path / "maps"), "--out", str(out)]) == 2
+    assert "no .scen files" in capsys.readouterr().err
+    assert main([*args, "--set", "bogus=1"]) == 2
 
 
-def test_eval_table1_small(tmp_path, capsys):
-    out = tmp_path / "t1.json"
-    assert main(["eval", "table1", "--seeds", "2", "--repeats", "1", "--out", str(out)]) == 0
-    text = capsys.readouterr().out
-    assert "forward-astar" in text and "11.78" in text  # the paper's figure beside ours
-    table = json.loads(out.read_text())
-    assert len(table["rows"]) == 12
+def test_eval_movingai_data_folder_gives_the_suites_run_ids(movingai):
+    from trenchbot.evaluation.plan import plan_runs
+    from trenchbot.evaluation.spec import load_spec
+    from trenchbot.plugins.planners.cli import movingai_overrides
+
+    sets = movingai_overrides(data=None, planners=["astar"], params={}, sample=5, seed=0)
+    with_data = movingai_overrides(data=movingai, planners=["astar"], params={}, sample=5, seed=0)
+    suite = plan_runs(*load_spec("suite:planners-movingai", sets))
+    copy = plan_runs(*load_spec("suite:planners-movingai", with_data))
+    assert len(suite) == 23 and [(r.point, r.run_id) for r in suite] == [(r.point, r.run_id) for r in copy]
+
+
+def test_eval_table1_is_the_suite_and_writes_its_table(tmp_path, capsys):
+    out = tmp_path / "t1"
+    args = ["eval", "table1", "--seeds", "2", "--repeats", "1", "--out", str(out), "-j", "2", "-q"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "forward-astar" in captured.out and "11.78" in captured.out  # the paper's figure beside ours
+    assert "24 runs planned: 0 already done, 24 finished, 0 failed" in captured.err
+    table = json.loads((out / "table1.json").read_text())
+    assert len(table["rows"]) == 12 and (table["seeds"], table["repeats"], table["source"]) == (2, 1, "sim")
     for row in table["rows"]:
-        assert row["own"]["found"] == row["own"]["runs"]
+        assert row["own"]["found"] == row["own"]["runs"] == 2 and row["own"]["failed"] == 0
+        assert row["own"]["time_ms_median"] > 0 and row["smoothed"]["inflections"] >= 1
         if row["planner"] == "forward-astar":
             assert row["own"]["corner_cuts"] == 0 and row["own"]["risk"] == "low"
+            assert row["smoothed"]["inflections"] == row["own"]["inflections"]
+        else:  # the shared smoothing step removes inflection points of the baselines' raw paths
+            assert row["smoothed"]["inflections"] <= row["own"]["inflections"]
     sizes = {tuple(s["size_cells"]) for s in table["scenes"]}
     assert len(sizes) == 1 and len({tuple(s["start"]) for s in table["scenes"]}) == 1
-    assert table["source"] == "sim"
+    text = (out / "table1.md").read_text()
+    assert "2 seeds x 1 timed plans" in text and "dijkstra        3 sim-debris" in text
+    summary = (out / "report" / "summary.md").read_text()
+    assert "# Suite `table1`" in summary and "runs planned: **24**" in summary
+    assert main(args) == 0  # resumed: every run already done, the same table
+    assert "24 runs planned: 24 already done, 0 finished" in capsys.readouterr().err
+    assert json.loads((out / "table1.json").read_text()) == table
 
 
-def test_eval_table1_grid_scenes_and_bad_source(capsys):
-    assert main(["eval", "table1", "--scenes", "grid", "--seeds", "1", "--repeats", "1"]) == 0
+def test_eval_table1_grid_scenes_and_bad_source(tmp_path, capsys):
+    out = tmp_path / "grid"
+    assert main(["eval", "table1", "--scenes", "grid", "--seeds", "1", "--repeats", "1", "--out", str(out),
+                 "-j", "2", "-q"]) == 0
     assert "scenes (grid): L-bend, S-bend, junctions" in capsys.readouterr().out
-    assert main(["eval", "table1", "--scenes", "moon"]) == 2
+    assert json.loads((out / "table1.json").read_text())["source"] == "grid"
+    assert main(["eval", "table1", "--scenes", "moon", "--out", str(out)]) == 2
+    assert "--scenes must be sim or grid" in capsys.readouterr().err
+
+
+def test_eval_table1_defaults_are_the_suites():
+    """Without options the shortcut plans exactly the suite's runs (so they share results)."""
+    import typer.main
+    from trenchbot.core.cli import build_app
+    from trenchbot.evaluation.plan import plan_runs
+    from trenchbot.evaluation.spec import load_spec
+    from trenchbot.plugins.planners.table1 import suite_overrides
+
+    command = typer.main.get_command(build_app()).commands["eval"].commands["table1"]
+    defaults = {p.name: p.default for p in command.params}
+    sets = suite_overrides(seeds=defaults["seeds"], repeats=defaults["repeats"], scene_seed=defaults["seed"],
+                           source=defaults["scenes"])
+    suite = plan_runs(*load_spec("suite:table1"))
+    assert [r.run_id for r in plan_runs(*load_spec("suite:table1", sets))] == [r.run_id for r in suite]

@@ -5,8 +5,10 @@
   ground truth when the log carries it (a simulator recording).
 - ``run_fig13_setting``: one (theta, tau, K) setting, or a baseline plugin, on the simulated rough
   30 m trench recorded by that module's ``record_rough_bag``; the recording is made once per
-  (duration, seed) into the sweep's ``cache/`` folder (under a file lock, so parallel workers share
-  it) and replayed by every run, as ``trenchbot eval fig13`` does.
+  (``bag_duration_s``, ``bag_seed``) into the sweep's ``cache/`` folder (under a file lock, so
+  parallel workers share it) and replayed by every run. With ``bag`` (a bag folder or file) that
+  bag is replayed instead; ``bag_sha256`` (its :func:`bag_digest`, which ``trenchbot eval fig13
+  --bag`` passes so that the bag's content enters the run id) is checked before the replay.
 
 Metrics are the runner's figures, flattened: ``relations.*`` (trans_mean_m, rot_mean_deg, ...),
 ``ground_truth.*`` (ate_m, map_length_error, rpe_trans_m ...), ``slam.*`` (keyframes, failures,
@@ -51,12 +53,33 @@ def run_slam_file(params: dict[str, Any]) -> dict[str, Any]:
     return _metrics(run_log(log, slam=str(params["slam"]), sets=_sets(params), relations=relations, out=out))
 
 
+def bag_digest(path: Path) -> str:
+    """SHA-256 of a bag: of the file, or of every file of a bag folder (relative names and contents)."""
+    import hashlib
+
+    from trenchbot.evaluation.plan import file_sha256
+
+    if path.is_file():
+        return file_sha256(path)
+    if not path.is_dir():
+        raise ConfigError(f"no such bag: {path}", key_path="params.bag")
+    digest = hashlib.sha256()
+    for item in sorted(p for p in path.rglob("*") if p.is_file()):
+        digest.update(f"{item.relative_to(path).as_posix()}\0{file_sha256(item)}\n".encode())
+    return digest.hexdigest()
+
+
+def rough_bag_path(sweep_dir: Path, duration: float, seed: int) -> Path:
+    """Where a sweep keeps its recording of the rough 30 m trench (``cache/`` beside its results)."""
+    return sweep_dir / "cache" / f"rough-30-{duration:g}s-seed{seed}" / "bag"
+
+
 def cached_rough_bag(artifact_dir: Path, duration: float, seed: int) -> Path:
     from trenchbot.plugins.slam.cli import record_rough_bag
 
-    cache = artifact_dir.parent.parent / "cache" / f"rough-30-{duration:g}s-seed{seed}"
+    bag = rough_bag_path(artifact_dir.parent.parent, duration, seed)
+    cache = bag.parent
     cache.parent.mkdir(parents=True, exist_ok=True)
-    bag = cache / "bag"
     with open(cache.parent / f"{cache.name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (cache / "done").is_file():
@@ -71,6 +94,13 @@ def run_fig13_setting(params: dict[str, Any]) -> dict[str, Any]:
     slam = str(params.get("slam", "adaptive"))
     if slam != "adaptive" and any(k in params for k in ("theta_deg", "tau_m", "k_failures")):
         raise ConfigError(f"theta/tau/K apply to the adaptive plugin, not {slam!r}", key_path="points")
-    bag = cached_rough_bag(Path(params["artifact_dir"]), float(params.get("bag_duration_s", 160.0)),
-                           int(params.get("bag_seed", 0)))
+    if params.get("bag"):
+        bag = Path(params["bag"])
+        expected = params.get("bag_sha256")
+        if expected and bag_digest(bag) != expected:
+            raise ConfigError(f"{bag} changed since the sweep was planned (its SHA-256 differs); run the "
+                              "command again to plan it anew", key_path="params.bag")
+    else:
+        bag = cached_rough_bag(Path(params["artifact_dir"]), float(params.get("bag_duration_s", 160.0)),
+                               int(params.get("bag_seed", 0)))
     return _metrics(run_log(bag, slam=slam, sets=_sets(params), out=None))

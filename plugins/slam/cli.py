@@ -268,13 +268,11 @@ def _print_metrics(metrics: dict[str, Any], out: Path | None) -> None:
     console.print(table)
 
 
-FIG13_SETTINGS: list[tuple[str, float | None, float, int]] = [
-    ("off", None, 0.2, 10),
-    ("15/0.5/20", 15.0, 0.5, 20),
-    ("10/0.3/20", 10.0, 0.3, 20),
-    ("5/0.2/10", 5.0, 0.2, 10),
-]
+FIG13_SUITE = "suite:fig13"
+#: the finer (theta, tau, K) grid ``trenchbot eval fig13`` adds to the suite's settings (unless --no-fine)
 FIG13_FINE = [(theta, tau, k) for theta in (2.0, 3.0, 5.0, 7.0) for tau in (0.1, 0.2, 0.3) for k in (5, 10)]
+FIG13_COLUMNS = ("setting", "slam", "ate_m", "map_length_error", "rpe_trans_m", "keyframes", "failures",
+                 "degraded_spells", "wall_s", "error")
 
 ROUGH_WORLD = """\
 name: rough-30
@@ -353,51 +351,140 @@ def register_commands(app: typer.Typer) -> None:
 
     @grp.command("fig13")
     def fig13_cmd(
-        out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (table, CSV, plot).")],
-        bag: Annotated[Path | None, typer.Option(help="Simulated bag to use (default: record the rough 30 m trench).")] = None,
-        fine: Annotated[bool, typer.Option(help="Add the finer (theta, tau, K) grid.")] = True,
+        out: Annotated[Path, typer.Option("--out", "-o", help="Sweep folder: results, report/, fig13.csv/.json/.png.")],
+        bag: Annotated[Path | None, typer.Option(help="Simulated bag to replay (default: record the rough 30 m trench).")] = None,
+        fine: Annotated[bool, typer.Option(help="Add the finer (theta, tau, K) grid to the suite's settings.")] = True,
         baselines: Annotated[bool, typer.Option(help="Also run fixed-keyframe and kiss-icp.")] = True,
-        duration: Annotated[float, typer.Option(help="Seconds to record when no bag is given.")] = 160.0,
-        seed: Annotated[int, typer.Option(help="Simulator seed when recording.")] = 0,
+        duration: Annotated[float, typer.Option(help="Seconds to record when no bag is given (params.bag_duration_s).")] = 160.0,
+        seed: Annotated[int, typer.Option(help="Simulator seed when recording (params.bag_seed).")] = 0,
+        workers: Annotated[int | None, typer.Option("--workers", "-j", help="Replays in parallel (default: CPUs).")] = None,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table.")] = False,
     ) -> None:
-        """The paper's Figure 13: map length error and ATE over (theta, tau, K) on one simulated bag."""
-        out.mkdir(parents=True, exist_ok=True)
-        if bag is None:
-            console.print(f"recording the rough 30 m trench ({duration:.0f} s) with trenchbot sim record ...")
-            bag = record_rough_bag(out / "rough-30-bag", duration=duration, seed=seed)
-        runs: list[tuple[str, str, list[str]]] = []
-        settings = list(FIG13_SETTINGS) + ([(f"{t:g}/{u:g}/{k}", t, u, k) for t, u, k in FIG13_FINE] if fine else [])
-        for label, theta, tau, k in settings:
-            sets = [f"slam.params.theta_deg={'null' if theta is None else theta}", f"slam.params.tau_m={tau}",
-                    f"slam.params.k_failures={k}"]
-            runs.append((label, "adaptive", sets))
-        if baselines:
-            runs.append(("fixed-keyframe 0.2 m", "fixed-keyframe", []))
-            runs.append(("kiss-icp", "kiss-icp", []))
-        rows = []
-        for label, slam_name, sets in runs:
-            m = run_log(bag, slam=slam_name, sets=sets, out=None)
-            g = m.get("ground_truth", {})
-            sm = m["slam_metrics"]
-            rows.append({"setting": label, "slam": slam_name, "ate_m": g.get("ate_m"),
-                         "map_length_error": g.get("map_length_error"), "rpe_trans_m": g.get("rpe_trans_m"),
-                         "keyframes": sm.get("keyframes"), "failures": sm.get("failures"),
-                         "degraded_spells": sm.get("degraded_spells", 0), "wall_s": m["wall_time_s"]})
-            console.print(f"{label:>22}: ATE {g.get('ate_m', float('nan')):.3f} m, map length error "
-                          f"{100 * g.get('map_length_error', float('nan')):+.2f} %")
-        (out / "fig13.json").write_text(json.dumps({"bag": str(bag), "rows": rows}, indent=2, default=_json_default))
-        header = list(rows[0])
-        lines = [",".join(header)] + [",".join(str(r[h]) for h in header) for r in rows]
-        (out / "fig13.csv").write_text("\n".join(lines) + "\n")
-        table = Table(title=f"Figure 13 sweep on {bag.name}")
-        for h in ("setting", "slam", "ate_m", "map_length_error", "keyframes", "failures", "degraded_spells"):
-            table.add_column(h)
-        for r in rows:
-            table.add_row(r["setting"], r["slam"], f"{r['ate_m']:.3f}", f"{100 * r['map_length_error']:+.2f} %",
-                          str(r["keyframes"]), str(r["failures"]), str(r["degraded_spells"]))
-        console.print(table)
-        _plot_fig13(rows, out / "fig13.png")
-        console.print(f"wrote {out / 'fig13.csv'}, {out / 'fig13.json'}, {out / 'fig13.png'}")
+        """The paper's Figure 13: map length error and ATE over (theta, tau, K) on one simulated bag.
+
+        A shortcut for `trenchbot eval run suite:fig13`: the suite's 8 settings plus, unless
+        --no-fine, the finer grid theta 2/3/5/7 x tau 0.1/0.2/0.3 x K 5/10 (29 replays; with
+        --no-fine exactly the suite); --no-baselines drops fixed-keyframe and kiss-icp. Resumable:
+        finished replays are skipped when it is run again. Without --bag the rough 30 m
+        trench is recorded once into OUT/cache/. Writes OUT/fig13.csv, OUT/fig13.json and
+        OUT/fig13.png from the suite's results; the harness's report is in OUT/report. Exit status 1
+        when a replay failed, 130 when interrupted.
+        """
+        outcome, rows, used_bag = run_fig13_suite(out, bag=bag, fine=fine, baselines=baselines, duration=duration,
+                                                  seed=seed, workers=workers, quiet=quiet)
+        where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
+                 else "(nothing to run)")
+        typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
+                   f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}", err=True)
+        if rows is None:
+            typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)
+            raise typer.Exit(130)
+        if not quiet:
+            table = Table(title=f"Figure 13 sweep on {used_bag}")
+            for h in ("setting", "slam", "ate_m", "map_length_error", "keyframes", "failures", "degraded_spells"):
+                table.add_column(h)
+            for r in rows:
+                if r["error"]:
+                    table.add_row(r["setting"], r["slam"], "failed", r["error"][:60], "", "", "")
+                    continue
+                table.add_row(r["setting"], r["slam"], _fmt(r["ate_m"], "{:.3f}"),
+                              _fmt(r["map_length_error"], "{:+.2%}"), str(r["keyframes"]), str(r["failures"]),
+                              str(r["degraded_spells"]))
+            console.print(table)
+        typer.echo(f"wrote {out / 'fig13.csv'}, {out / 'fig13.json'}, {out / 'fig13.png'}; report {out / 'report'}")
+        if outcome.failed:
+            raise typer.Exit(1)
+
+
+def fig13_points(*, fine: bool = True, baselines: bool = True) -> list[dict[str, Any]]:
+    """The settings of ``trenchbot eval fig13``: the suite's adaptive ones, the finer grid (those of its
+    points the suite does not already have), then the suite's baselines."""
+    from trenchbot.evaluation.spec import load_spec
+
+    spec, _ = load_spec(FIG13_SUITE)
+    adaptive = [dict(p) for p in spec.points if p.get("slam", "adaptive") == "adaptive"]
+    others = [dict(p) for p in spec.points if p.get("slam", "adaptive") != "adaptive"]
+    points = list(adaptive)
+    if fine:
+        have = {(p.get("theta_deg"), p.get("tau_m"), p.get("k_failures")) for p in adaptive}
+        points += [{"setting": f"{t:g}/{u:g}/{k}", "slam": "adaptive", "theta_deg": t, "tau_m": u, "k_failures": k}
+                   for t, u, k in FIG13_FINE if (t, u, k) not in have]
+    if baselines:
+        points += others
+    return points
+
+
+def fig13_overrides(*, bag: Path | None = None, fine: bool = True, baselines: bool = True, duration: float = 160.0,
+                    seed: int = 0) -> list[str]:
+    """The ``trenchbot eval fig13`` options as overrides of the ``fig13`` suite."""
+    if duration <= 0:
+        raise ConfigError(f"--duration must be positive, got {duration}", key_path="--duration")
+    sets = [f"params.bag_duration_s={float(duration)}", f"params.bag_seed={seed}",
+            f"points={json.dumps(fig13_points(fine=fine, baselines=baselines))}"]
+    if bag is not None:
+        from trenchbot.evaluation.adapters.slam import bag_digest
+
+        if not bag.exists():
+            raise ConfigError("no such bag", source=str(bag))
+        sets += [f"params.bag={json.dumps(str(bag.resolve()))}", f"params.bag_sha256={bag_digest(bag)}"]
+    return sets
+
+
+def run_fig13_suite(out: Path, *, bag: Path | None = None, fine: bool = True, baselines: bool = True,
+                    duration: float = 160.0, seed: int = 0, workers: int | None = None,
+                    quiet: bool = False) -> tuple[Any, list[dict[str, Any]] | None, Path]:
+    """``trenchbot eval fig13``: the ``fig13`` suite into ``out`` (resumable), then ``fig13.csv``,
+    ``fig13.json`` and ``fig13.png`` from its results. Returns the outcome, the rows (None when
+    interrupted) and the bag replayed."""
+    from trenchbot.evaluation.adapters.slam import rough_bag_path
+    from trenchbot.evaluation.cli import run_suite
+
+    sets = fig13_overrides(bag=bag, fine=fine, baselines=baselines, duration=duration, seed=seed)
+    used_bag = bag.resolve() if bag is not None else rough_bag_path(out, float(duration), seed)
+    outcome, _ = run_suite(FIG13_SUITE, out=out, workers=workers, overrides=sets, quiet=quiet)
+    if outcome.interrupted:
+        return outcome, None, used_bag
+    rows = fig13_rows(out)
+    (out / "fig13.json").write_text(json.dumps({"bag": str(used_bag), "rows": rows}, indent=2, default=_json_default))
+    lines = [",".join(FIG13_COLUMNS)]
+    lines += [",".join(_csv_cell(r[h]) for h in FIG13_COLUMNS) for r in rows]
+    (out / "fig13.csv").write_text("\n".join(lines) + "\n")
+    _plot_fig13(rows, out / "fig13.png")
+    return outcome, rows, used_bag
+
+
+def fig13_rows(sweep_dir: Path) -> list[dict[str, Any]]:
+    """One row per planned setting of a ``fig13`` sweep folder (in the manifest's order); a failed or
+    missing replay is a row with its error and empty figures."""
+    from trenchbot.evaluation.store import ResultStore
+
+    store = ResultStore(sweep_dir)
+    rows = []
+    for run in store.read_manifest()["runs"]:
+        point = run["point"]
+        row: dict[str, Any] = {h: None for h in FIG13_COLUMNS}
+        row.update(setting=point.get("setting"), slam=point.get("slam", "adaptive"), error="")
+        result = store.read_result(run["run_id"])
+        if result is None:
+            error = store.read_error(run["run_id"]) or {}
+            row["error"] = str(error.get("error") or "not run")
+        else:
+            m = result["metrics"]
+            row.update(ate_m=m.get("ground_truth.ate_m"), map_length_error=m.get("ground_truth.map_length_error"),
+                       rpe_trans_m=m.get("ground_truth.rpe_trans_m"), keyframes=m.get("slam.keyframes"),
+                       failures=m.get("slam.failures"), degraded_spells=m.get("slam.degraded_spells", 0),
+                       wall_s=m.get("wall_time_s"))
+        rows.append(row)
+    return rows
+
+
+def _csv_cell(value: Any) -> str:
+    text = "" if value is None else str(value)
+    return f'"{text.replace(chr(34), chr(34) * 2)}"' if any(c in text for c in ',"\n') else text
+
+
+def _fmt(value: Any, fmt: str) -> str:
+    return "-" if value is None else fmt.format(value)
 
 
 def _plot_fig13(rows: list[dict[str, Any]], path: Path) -> None:
@@ -406,12 +493,15 @@ def _plot_fig13(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = [r["setting"] for r in rows]
+    def values(key: str, scale: float = 1.0) -> list[float]:
+        return [math.nan if r[key] is None else scale * abs(float(r[key])) for r in rows]
+
+    labels = [r["setting"] + (" (failed)" if r.get("error") else "") for r in rows]
     x = np.arange(len(rows))
     fig, axes = plt.subplots(2, 1, figsize=(max(8, 0.45 * len(rows)), 7), sharex=True)
-    axes[0].bar(x, [100 * abs(r["map_length_error"]) for r in rows], color="tab:blue")
+    axes[0].bar(x, values("map_length_error", 100.0), color="tab:blue")
     axes[0].set_ylabel("|map length error| (%)")
-    axes[1].bar(x, [r["ate_m"] for r in rows], color="tab:orange")
+    axes[1].bar(x, values("ate_m"), color="tab:orange")
     axes[1].axhline(0.10, color="k", ls="--", lw=0.8, label="0.10 m tolerance")
     axes[1].set_ylabel("ATE (m)")
     axes[1].legend()

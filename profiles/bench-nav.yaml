@@ -1,6 +1,7 @@
 extends: bench-devices
-description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end.
+description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end, past a worker standing beside the path (straight-30-worker).
 devices:
+  sim: {type: trench-sim, params: {world: straight-30-worker}}
   mission: {type: mission-end}
   env: {enabled: false}
   ir: {enabled: false}

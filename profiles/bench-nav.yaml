@@ -2,7 +2,6 @@ extends: bench-devices
 description: The bench with navigation - forward A* global path, proposed fusion (pid-tracker + DWA), from the world's start to 1.5 m before the far end, past a worker standing beside the path (straight-30-worker).
 devices:
   sim: {type: trench-sim, params: {world: straight-30-worker}}
-  mission: {type: mission-end}
   env: {enabled: false}
   ir: {enabled: false}
 perception:
@@ -21,6 +20,7 @@ fusion:
   params:
     goal: [28.5, 0.0]
     initial_pose: [1.0, 0.0, 0.0]
+    end_run: true                # the run ends 1 s (end_run_after_s) after the mission is over
 observers:
   monitor: {type: nav-monitor}
   recorder: {type: rerun-recorder, enabled: false}

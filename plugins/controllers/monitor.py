@@ -15,10 +15,14 @@ Per control cycle (each command the runtime sends) it takes the latest ground-tr
 - the clearance of the body rectangle to the trench walls and to every static and moving
   obstacle that blocks the robot (``min_clearance_m``).
 
-``collisions`` is the simulator's count. ``mission-end`` is a finite pseudo-device that finishes
-once the fusion policy's mission is over, so that a run with ``mission.stop_when_finished`` ends
-then instead of at ``mission.duration_s``. Without a simulator (the robot, a replay) it reports
+``collisions`` is the simulator's count. Without a simulator (the robot, a replay) it reports
 nothing but the pose-based distance.
+
+``mission-end`` is a finite pseudo-device that finishes once the fusion policy's mission is over
+(any policy with a ``finished`` attribute), so that a run with ``mission.stop_when_finished`` ends
+then instead of at ``mission.duration_s``. The navigation policies (``proposed``, ``traditional``)
+no longer need it: with ``end_run: true`` they end the run themselves through
+``context.request_stop`` (``bench-nav`` does that); it stays for other policies and older profiles.
 """
 
 from __future__ import annotations

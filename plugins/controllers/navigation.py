@@ -12,6 +12,9 @@ Each control cycle (:meth:`NavigationPolicy.step`):
 5. statistics: time, distance travelled, tracking error against the global path (outside obstacle
    detours), local planner calls, replans, stops.
 
+With ``end_run`` the policy ends the run itself (``context.request_stop``) ``end_run_after_s`` after
+its mission is over, goal reached or given up; the reason shows as ``stop_reason`` in the summary.
+
 *New* obstacles are the layer's cells that the static map (the prior map, or the SLAM map the
 global path was planned on) does not explain. One that lies on the global path ahead starts an
 *obstacle episode*: the path points within one robot length of it are the detour zone, the first
@@ -102,6 +105,11 @@ class NavigationConfig(PluginConfig):
     publish: bool = Field(True, description="publish global/local paths and DWA candidates for recorders")
     publish_candidates: int = Field(9, ge=0, description="DWA rollouts published per cycle (spread over the window)")
     save_map: bool = Field(True, description="write the SLAM map to the run folder (map.yaml + map.pgm) at the end")
+    end_run: bool = Field(
+        False, description="end the run (context.request_stop) end_run_after_s after this mission is over, goal "
+        "reached or given up; leave off for a policy that another plugin delegates legs to (inspection-mission)",
+    )
+    end_run_after_s: float = Field(1.0, ge=0, description="with end_run: keep running this long after the mission, s")
 
 
 @dataclass(slots=True)
@@ -221,6 +229,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         stop = VelocityCommand(t, 0.0, 0.0)
         if self.finished or self.goal is None:
             self.mode = "done" if self.finished else "idle"
+            self._end_run(t)
             return stop
         self._resolve_peers()
         if self.start_stamp is None:
@@ -384,6 +393,15 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.success = success
         self.finish_stamp = t
         self.mode = "done"
+        self._end_run(t)
+
+    def _end_run(self, t: float) -> None:
+        """With ``end_run``: once the mission has been over ``end_run_after_s``, ask the runtime to end the run."""
+        c = self.config
+        if not (c.end_run and self.finished) or self.finish_stamp is None or t - self.finish_stamp < c.end_run_after_s - 1e-9:
+            return
+        outcome = "goal reached" if self.success else f"gave up: {self.failure or 'navigation failed'}"
+        self.context.request_stop(f"{self.name} mission over ({outcome})")
 
     # ------------------------------------------------------------------ obstacles on the path
 

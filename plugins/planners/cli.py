@@ -205,8 +205,8 @@ def register_commands(app: typer.Typer) -> None:
             result = store.read_result(run["run_id"])
             row: dict[str, Any] = {"planner": point["planner"], "scen": point["scen"], "seed": run["seed"]}
             if result is None:
-                error = store.read_error(run["run_id"]) or {}
-                row["error"] = str(error.get("error") or "not run (interrupted)")
+                error = store.read_error(run["run_id"])
+                row["error"] = f"{error.get('error_type')}: {error.get('message')}" if error else None
                 failed = True
             else:
                 row.update(result["metrics"])
@@ -306,7 +306,7 @@ def movingai_failed(planner: str, metrics: dict[str, Any]) -> bool:
 def _movingai_line(row: dict[str, Any]) -> str:
     head = f"{row['planner']:15s} {row['scen']:34s}"
     if "error" in row:
-        return f"{head} FAILED RUN: {row['error']}"
+        return f"{head} FAILED RUN: {row['error']}" if row["error"] else f"{head} not run yet"
 
     def num(key: str, fmt: str) -> str:
         value = row.get(key)

@@ -466,8 +466,8 @@ def fig13_rows(sweep_dir: Path) -> list[dict[str, Any]]:
         row.update(setting=point.get("setting"), slam=point.get("slam", "adaptive"), error="")
         result = store.read_result(run["run_id"])
         if result is None:
-            error = store.read_error(run["run_id"]) or {}
-            row["error"] = str(error.get("error") or "not run")
+            error = store.read_error(run["run_id"])
+            row["error"] = f"{error.get('error_type')}: {error.get('message')}" if error else "not run yet"
         else:
             m = result["metrics"]
             row.update(ate_m=m.get("ground_truth.ate_m"), map_length_error=m.get("ground_truth.map_length_error"),

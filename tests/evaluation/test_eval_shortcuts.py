@@ -64,6 +64,20 @@ def test_a_given_bag_enters_the_run_id_by_content_and_is_checked(tmp_path):
         fig13_overrides(bag=tmp_path / "nope")
 
 
+def test_eval_fig13_shows_failed_replays(tmp_path, capsys):
+    bag = tmp_path / "junk-bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("not a bag\n")
+    out = tmp_path / "f13"
+    assert main(["eval", "fig13", "--out", str(out), "--bag", str(bag), "--no-fine", "--no-baselines",
+                 "-j", "1", "-q"]) == 1
+    assert "6 runs planned: 0 already done, 0 finished, 6 failed" in capsys.readouterr().err
+    with (out / "fig13.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 and all(r["error"] and r["ate_m"] == "" for r in rows)
+    assert (out / "fig13.png").is_file()
+
+
 @pytest.mark.slow
 def test_eval_fig13_on_a_short_bag_resumes_and_writes_its_files(tmp_path, capsys):
     out = tmp_path / "f13"

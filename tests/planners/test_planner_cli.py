@@ -130,6 +130,17 @@ def test_eval_movingai_is_the_suite_on_one_file_and_resumes(movingai, tmp_path, 
     assert main(["eval", "movingai", "--data", str(tmp_path / "maps"), "--out", str(out)]) == 2
     assert "no .scen files" in capsys.readouterr().err
     assert main([*args, "--set", "bogus=1"]) == 2
+    # a malformed map fails that run (an error record, retried next time): shown, exit status 1
+    bad = tmp_path / "bad"
+    (bad / "scen").mkdir(parents=True)
+    (bad / "maps").mkdir()
+    (bad / "maps" / "maze-32-32-2.map").write_text("type octile\nheight many\n")
+    (bad / "scen" / "off.scen").write_text("version 1\n0\tmaze-32-32-2.map\t32\t32\t1\t1\t2\t2\t1.41\n")
+    assert main(["eval", "movingai", "--data", str(bad), "--out", str(tmp_path / "bad-sweep"), "-p", "astar",
+                 "-j", "1", "-q"]) == 1
+    captured = capsys.readouterr()
+    assert "astar           off" in captured.out and "FAILED RUN: ConfigError" in captured.out
+    assert "1 failed" in captured.err
 
 
 def test_eval_movingai_data_folder_gives_the_suites_run_ids(movingai):
@@ -170,6 +181,22 @@ def test_eval_table1_is_the_suite_and_writes_its_table(tmp_path, capsys):
     assert main(args) == 0  # resumed: every run already done, the same table
     assert "24 runs planned: 24 already done, 0 finished" in capsys.readouterr().err
     assert json.loads((out / "table1.json").read_text()) == table
+
+
+def test_table1_counts_a_failed_run_and_shows_it(tmp_path):
+    from trenchbot.evaluation.cli import run_suite
+    from trenchbot.plugins.planners.scenes import table1_scenes
+    from trenchbot.plugins.planners.table1 import format_table, table_from_sweep
+
+    out = tmp_path / "t1"
+    sets = ["seeds.count=1", "axes.planner.values=[dijkstra]", "axes.scene=[1]", "params.scenes=grid",
+            "params.repeats=1", 'params.planner_params={"bogus": 1}']
+    outcome, _ = run_suite("suite:table1", out=out, engine="inline", overrides=sets, quiet=True, report=False)
+    assert outcome.failed == 1
+    table = table_from_sweep(out, table1_scenes(0, "grid"), source="grid", seeds=1, repeats=1, scene_seed=0)
+    (row,) = table["rows"]
+    assert (row["own"]["runs"], row["own"]["finished"], row["own"]["failed"], row["own"]["found"]) == (1, 0, 1, 0)
+    assert "0/1 (1 failed)" in format_table(table)
 
 
 def test_eval_table1_grid_scenes_and_bad_source(tmp_path, capsys):

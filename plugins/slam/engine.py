@@ -32,7 +32,7 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
-from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, WheelOdometry
+from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, Pose2D, WheelOdometry
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.geometry import between, compose, rot, transform_points, wrap
 from trenchbot.plugins.slam.grid_map import LogOddsGrid
@@ -47,6 +47,13 @@ from trenchbot.plugins.slam.scan_matching import (
     scan_points,
     voxel_filter,
 )
+
+
+def _without_beams(scan: LaserScan, beams: np.ndarray) -> LaserScan:
+    ranges = scan.ranges.copy()
+    ranges[beams] = np.nan
+    return LaserScan(scan.header, scan.angle_min, scan.angle_max, scan.angle_increment, scan.time_increment,
+                     scan.scan_time, scan.range_min, scan.range_max, ranges, scan.intensities)
 
 
 def _yaw_only(attitude: np.ndarray) -> np.ndarray:
@@ -81,6 +88,11 @@ class EngineConfig(PluginConfig):
     degeneracy_ratio: float = Field(
         0.05, ge=0, lt=1, description="ICP xy information min/max eigenvalue ratio below which the prediction "
         "is kept along the weak axis (0 = off)")
+    dynamic_free_logodds: float | None = Field(
+        -2.0, description="returns in map cells whose neighbourhood (dynamic_radius_m) the keyframes saw free "
+        "at least this strongly (log-odds) are moving things: not registered, not mapped (null = off)")
+    dynamic_radius_m: float = Field(0.15, ge=0, description="neighbourhood that must be free for a dynamic return")
+    dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
     submap_keyframes: int = Field(20, ge=1)
     submap_voxel: float = Field(0.05, gt=0)
     icp_iterations: int = Field(25, ge=1)
@@ -142,6 +154,7 @@ class Keyframe:
     odom: np.ndarray | None
     attitude: np.ndarray | None
     travelled: float  # odometry / estimate path length at this keyframe
+    dynamic: np.ndarray | None = None  # beams that hit moving things (mapped as free space, no hit)
 
 
 @dataclass(slots=True)
@@ -166,6 +179,7 @@ class EngineStats:
     floor_points: int = 0
     second_hypotheses: int = 0
     degenerate_scans: int = 0
+    dynamic_returns: int = 0
     loops_degenerate: int = 0
     loops_inconsistent: int = 0
     loop_attempts: int = 0
@@ -199,6 +213,7 @@ class GraphSlamEngine:
         self._last_odom: np.ndarray | None = None
         self._velocity = np.zeros(3)  # per second, body frame (no-odometry prediction)
         self._submap: PointSubmap | None = None
+        self._free_space: LogOddsGrid | None = None  # keyframes' rays, for telling moving returns apart
         self._submap_field: LikelihoodField | None = None
         self._failures = 0
         self._degraded = False
@@ -271,17 +286,15 @@ class GraphSlamEngine:
         t = float(scan.header.stamp)
         if cfg.floor_filter and self.imu_active:
             scan = self._drop_floor_hits(scan)
-        pts = scan_points(scan, min_range=cfg.min_range, max_range=cfg.max_range)
-        if cfg.scan_voxel > 0:
-            pts = voxel_filter(pts, cfg.scan_voxel)
-        pts = transform_points(self.lidar_offset, pts) if np.any(self.lidar_offset) else pts
         odom = self.odometry_at(t)
         if self._last_pose is None:
             pose = np.zeros(3)
-            self._new_keyframe(scan, pts, t, pose, odom, None, first=True)
+            self._new_keyframe(scan, self._points(scan), t, pose, odom, None, first=True)
             self._finish_scan(t, pose, odom, start)
             return pose
         predicted, prior_info, delta = self._predict(t, odom)
+        dynamic = self._dynamic_returns(scan, predicted)
+        pts = self._points(scan if dynamic is None else _without_beams(scan, dynamic))
         attitude = self.imu.attitude() if self.imu_active else None
         status = "registered"
         pose = predicted
@@ -349,12 +362,61 @@ class GraphSlamEngine:
             self.debug.append({"scan": len(self.scans), "pred": predicted, "pose": pose, "status": status,
                                "inliers": quality, "recovered": self._recovered, "aae": self._last_aae})
         if make_kf:
-            self._new_keyframe(scan, pts, t, pose, odom, result)
+            self._new_keyframe(scan, pts, t, pose, odom, result, dynamic=dynamic)
             self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
         else:
             self.scans.append(ScanRecord(t, kf.index, offset, status, quality))
         self._finish_scan(t, pose, odom, start, append=False)
         return pose
+
+    def _points(self, scan: LaserScan) -> np.ndarray:
+        cfg = self.config
+        pts = scan_points(scan, min_range=cfg.min_range, max_range=cfg.max_range)
+        if cfg.scan_voxel > 0:
+            pts = voxel_filter(pts, cfg.scan_voxel)
+        return transform_points(self.lidar_offset, pts) if np.any(self.lidar_offset) else pts
+
+    def _dynamic_returns(self, scan: LaserScan, predicted: np.ndarray) -> np.ndarray | None:
+        """Beams whose return lies where the keyframes' rays passed freely (a worker, a cart, a box
+        that moved in): registering them drags the pose with the moving thing, mapping them leaves a
+        ghost. A return is dynamic when every cell within ``dynamic_radius_m`` of it was seen free
+        with log-odds <= ``dynamic_free_logodds``. None when there is none (or the test is off)."""
+        grid = self._free_space
+        if grid is None:
+            return None
+        cfg = self.config
+        sensor = compose(predicted, self.lidar_offset)
+        r = scan.ranges.astype(np.float64)
+        valid = scan.valid_mask & (r >= cfg.min_range) & (r <= cfg.max_range)
+        if not valid.any():
+            return None
+        a = scan.angles + sensor[2]
+        rr = np.where(valid, r, 0.0)
+        xy = np.column_stack((sensor[0] + rr * np.cos(a), sensor[1] + rr * np.sin(a)))
+        rows, cols, inside = grid.cells(xy)
+        dynamic = valid & inside
+        w = round(cfg.dynamic_radius_m / grid.resolution)
+        h, n = grid.logodds.shape
+        for dr in range(-w, w + 1):
+            for dc in range(-w, w + 1):
+                rk, ck = rows + dr, cols + dc
+                ok = (rk >= 0) & (rk < h) & (ck >= 0) & (ck < n)
+                free = grid.logodds[np.clip(rk, 0, h - 1), np.clip(ck, 0, n - 1)] <= cfg.dynamic_free_logodds
+                dynamic &= ok & free
+        if not dynamic.any():
+            return None
+        self.stats.dynamic_returns += int(dynamic.sum())
+        return dynamic
+
+    def _update_free_space(self, keyframes: list[Keyframe]) -> None:
+        cfg = self.config
+        if cfg.dynamic_free_logodds is None:
+            return
+        if self._free_space is None:
+            self._free_space = LogOddsGrid(cfg.dynamic_resolution, max_hit_range=cfg.map_max_range)
+        for kf in keyframes:
+            p = compose(self.graph.poses[kf.index], self.lidar_offset)
+            self._free_space.insert_scan(Pose2D(float(p[0]), float(p[1]), float(p[2])), kf.scan, no_hit=kf.dynamic)
 
     def _icp(self, pts: np.ndarray, submap: PointSubmap, start: np.ndarray, predicted: np.ndarray,
              prior_info: np.ndarray | None) -> Any:
@@ -421,10 +483,7 @@ class GraphSlamEngine:
         if not hit.any():
             return scan
         self.stats.floor_points += int(hit.sum())
-        ranges = scan.ranges.copy()
-        ranges[hit] = np.nan
-        return LaserScan(scan.header, scan.angle_min, scan.angle_max, scan.angle_increment, scan.time_increment,
-                         scan.scan_time, scan.range_min, scan.range_max, ranges, scan.intensities)
+        return _without_beams(scan, hit)
 
     def _odom_travel(self, kf: Keyframe, odom: np.ndarray | None, offset: np.ndarray) -> float:
         if odom is not None and kf.odom is not None:
@@ -506,14 +565,16 @@ class GraphSlamEngine:
     # ------------------------------------------------------------------ keyframes
 
     def _new_keyframe(self, scan: LaserScan, pts: np.ndarray, t: float, pose: np.ndarray,
-                      odom: np.ndarray | None, result: Any, first: bool = False) -> None:
+                      odom: np.ndarray | None, result: Any, first: bool = False,
+                      dynamic: np.ndarray | None = None) -> None:
         cfg = self.config
         index = self.graph.add_node(pose)
         attitude = self.imu.attitude() if self.imu_active else None
         kf_pts = voxel_filter(pts, cfg.submap_voxel * 0.5)
         kf = Keyframe(index, len(self.scans), t, kf_pts, scan_normals(kf_pts), scan, odom, attitude,
-                      self._travelled)
+                      self._travelled, dynamic)
         self.keyframes.append(kf)
+        self._update_free_space([kf])
         self.stats.keyframes += 1
         if not first:
             prev = self.keyframes[-2]
@@ -656,6 +717,8 @@ class GraphSlamEngine:
         if self._last_pose is not None:
             offset = between(before, self._last_pose)
             self._last_pose = compose(self.graph.poses[last], offset)
+        self._free_space = None  # the rays moved with their keyframes; the recent ones are enough
+        self._update_free_space(self.keyframes[-2 * self.config.submap_keyframes:])
         self._rebuild_submap()
 
     def finish(self) -> None:
@@ -677,11 +740,9 @@ class GraphSlamEngine:
     def build_map(self) -> LogOddsGrid:
         cfg = self.config
         grid = LogOddsGrid(cfg.map_resolution, max_hit_range=cfg.map_max_range)
-        from trenchbot.core.messages import Pose2D
-
         for kf in self.keyframes:
             p = compose(self.graph.poses[kf.index], self.lidar_offset)
-            grid.insert_scan(Pose2D(float(p[0]), float(p[1]), float(p[2])), kf.scan)
+            grid.insert_scan(Pose2D(float(p[0]), float(p[1]), float(p[2])), kf.scan, no_hit=kf.dynamic)
         return grid
 
     def metrics(self) -> dict[str, Any]:
@@ -699,6 +760,7 @@ class GraphSlamEngine:
             "degraded_now": self._degraded,
             "recoveries": s.recoveries,
             "degenerate_scans": s.degenerate_scans,
+            "dynamic_returns": s.dynamic_returns,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,
             "loop_closures": s.loop_closures,

@@ -50,11 +50,16 @@ class LogOddsGrid:
         self.logodds = grown
         self.origin_cell = new_start
 
-    def insert_scan(self, sensor_pose: Pose2D, scan: LaserScan, *, step: int = 1) -> None:
-        """Fuse one scan seen from ``sensor_pose`` (the LIDAR's pose in the map frame)."""
+    def insert_scan(self, sensor_pose: Pose2D, scan: LaserScan, *, step: int = 1,
+                    no_hit: np.ndarray | None = None) -> None:
+        """Fuse one scan seen from ``sensor_pose`` (the LIDAR's pose in the map frame).
+
+        Beams flagged in ``no_hit`` (moving things) mark free space up to their return, no hit.
+        """
         ranges = scan.ranges[::step].astype(np.float64)
         angles = scan.angles[::step] + sensor_pose.yaw
         valid = scan.valid_mask[::step]
+        passing = np.zeros_like(valid) if no_hit is None else (valid & np.asarray(no_hit, dtype=bool)[::step])
         # beams longer than max_hit_range: free space up to it, no hit (far returns smear the map)
         far = valid & (ranges > self.max_hit_range)
         valid = valid & ~far
@@ -71,8 +76,9 @@ class LogOddsGrid:
         ys = oy + np.sin(angles)[:, None] * t
         free_c = np.floor(xs[keep]).astype(np.int64)
         free_r = np.floor(ys[keep]).astype(np.int64)
-        hit_c = np.floor(ox + np.cos(angles[valid]) * ranges[valid] / res).astype(np.int64)
-        hit_r = np.floor(oy + np.sin(angles[valid]) * ranges[valid] / res).astype(np.int64)
+        hits = valid & ~passing
+        hit_c = np.floor(ox + np.cos(angles[hits]) * ranges[hits] / res).astype(np.int64)
+        hit_r = np.floor(oy + np.sin(angles[hits]) * ranges[hits] / res).astype(np.int64)
         all_c = np.concatenate([free_c, hit_c, [math.floor(ox)]])
         all_r = np.concatenate([free_r, hit_r, [math.floor(oy)]])
         self._ensure(all_c, all_r)
@@ -84,6 +90,13 @@ class LogOddsGrid:
         flat[free_idx] += self.miss
         flat[hit_idx] += self.hit
         np.clip(flat, -self.clamp, self.clamp, out=flat)
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(row, col, inside) indices into ``logodds`` of map-frame points (N, 2)."""
+        c = np.floor(xy[:, 0] / self.resolution).astype(np.int64) - self.origin_cell[0]
+        r = np.floor(xy[:, 1] / self.resolution).astype(np.int64) - self.origin_cell[1]
+        inside = (r >= 0) & (r < self.logodds.shape[0]) & (c >= 0) & (c < self.logodds.shape[1])
+        return np.where(inside, r, 0), np.where(inside, c, 0), inside
 
     def probabilities(self) -> np.ndarray:
         return 1.0 / (1.0 + np.exp(-self.logodds))

@@ -183,3 +183,33 @@ def test_along_a_featureless_corridor_the_pose_follows_odometry_not_a_robot_fixe
     travelled = poses[-1].x - poses[0].x
     assert abs(ends[0.05][0] - travelled) < 0.05 and ends[0.05][1] > 50
     assert ends[0.0][0] < travelled - 1.0  # without the degeneracy test the pose sticks
+
+
+def test_a_person_walking_down_the_trench_does_not_drag_the_pose() -> None:
+    # walls only (the axis is degenerate), and a 0.3 m square walking towards the robot along the
+    # centre line: its front face is the only thing in the scan with information along the axis,
+    # and it moves; where the keyframes' rays passed freely its returns are dynamic
+    from .synthetic import cast, make_scan
+
+    poses = [Pose2D(15.0 + 0.05 * k, 0.0, 0.0) for k in range(100)]
+    walls = corridor_segments(length=40.0, brackets=False)
+    msgs = drive(poses, walls)
+    scans = [m for m in msgs if isinstance(m, LaserScan)]
+    rng = np.random.default_rng(1)
+    for k, scan in enumerate(scans):
+        if k < 30:
+            continue  # the person walks in once the robot has seen the trench empty
+        x = 22.0 - 0.03 * (k - 30)
+        person = np.array([(x, -0.15, x, 0.15), (x, 0.15, x + 0.3, 0.15), (x + 0.3, 0.15, x + 0.3, -0.15),
+                           (x + 0.3, -0.15, x, -0.15)])
+        ranges = cast(poses[k], np.vstack((walls, person))) + rng.normal(0.0, 0.005, 360)
+        scan.ranges[:] = make_scan(scan.header.stamp, ranges).ranges
+    travelled = poses[-1].x - poses[0].x
+    ends = {}
+    for logodds in (-2.0, None):
+        slam = _make(AdaptiveSlam, loop_closure=False, dynamic_free_logodds=logodds)
+        _feed(slam, msgs)
+        ends[logodds] = (slam.trajectory()[-1].pose.x, slam.metrics()["dynamic_returns"])
+    x, dynamic = ends[-2.0]
+    assert abs(x - travelled) < 0.05 and dynamic > 500
+    assert abs(ends[None][0] - travelled) > 0.2  # registered, the person drags the pose

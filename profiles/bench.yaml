@@ -6,7 +6,9 @@ description: >-
 devices:
   sim: {type: trench-sim, params: {world: inspection-30}}
   depth: {type: fake-depth, params: {sim: sim, rate_hz: 2}}   # places IR hot spots (2 Hz, with the IR)
-planner: {type: forward-astar}
+planner:
+  type: forward-astar
+  params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}  # as bench-nav: legs end in space the scan has not seen yet
 controllers:
   tracker: {type: pid-tracker}
   dwa: {type: dwa}
@@ -19,9 +21,8 @@ fusion:
     checkpoint_sample_s: 3.0
     hold_timeout_s: 15.0
     on_hold_timeout: continue
-    # navigation_type: proposed  # delegate each leg to the paper's fusion (plugins/controllers); until the
-    #                            # SLAM holds distance along a featureless trench the built-in
-    #                            # wall-centring follower drives (docs/inspection.md)
+    navigation_type: proposed    # each leg is the paper's fusion (forward A* + pid-tracker, DWA on obstacles)
+slam: {type: adaptive, params: {loop_closure: false}}  # a straight trench has no loops: a false closure shortens the map
 observers:
   monitor: {type: inspection-monitor}
   view: {type: operator-view, params: {serve: false}}

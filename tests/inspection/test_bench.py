@@ -1,12 +1,11 @@
-"""The inspection mission in the simulated trench: alarms at the right chainage, hold, do-not-enter, report.
+"""The inspection mission in the simulated trench: alarms at the right chainage, hold, do-not-enter,
+return to the start, report.
 
-World: ``sim/worlds/inspection-30.yaml`` (the bench's straight 30 m channel with a hot
-cable joint, a CH4 leak and a water pool). Expected chainages are computed from the world file.
-The track slip on on-the-spot turns is switched off here: the bench's SLAM is still dead reckoning,
-whose heading after the turn for the way back is off by tens of degrees with slip (see
-docs/inspection.md); the outbound leg, which this test checks, does not depend on it.
+World: ``sim/worlds/inspection-30.yaml`` (the bench's straight 30 m channel with a hot cable joint, a
+CH4 leak, a water pool and a worker who stands in the robot's way). The bench profile as shipped:
+adaptive SLAM, each leg driven by the paper's proposed fusion. Expected chainages are computed from
+the world file.
 """
-
 from __future__ import annotations
 
 import json
@@ -27,17 +26,7 @@ def bench_run(tmp_path_factory):
     from trenchbot.core.runtime import Runtime
 
     out = tmp_path_factory.mktemp("bench")
-    sets = [
-        f"devices.sim.params.world={WORLD}",
-        "devices.sim.params.turn_slip=0.0",
-        "devices.sim.params.slip_noise=0.0",
-        "devices.depth.params.rate_hz=2",
-        "fusion.params.navigation_type=null",  # the built-in follower (wall centring)
-        "fusion.params.length_m=22",
-        "observers.view.params.serve=false",
-        "mission.duration_s=135",
-        "devices.imu.enabled=false",  # dead reckoning does not use it; 200 Hz of messages for nothing
-    ]
+    sets = [f"devices.sim.params.world={WORLD}", "observers.view.params.serve=false"]
     profile = load_profile("bench", sets)
     runtime = Runtime(profile, output_dir=out)
     runtime.run()
@@ -79,9 +68,20 @@ def test_the_mission_holds_then_refuses_the_flooded_section(bench_run) -> None:
     ret = next(t for t in mission.transitions if t["to"] == "returning")
     assert "do not enter" in ret["reason"]
     assert mission.flooded_from == pytest.approx(world.water[0].start - 1.0, abs=1.0)
-    assert "cp-21m" in mission.skipped_checkpoints
+    assert "cp-26m" in mission.skipped_checkpoints  # beyond the water
     truth = runtime.instances["sim"].sim.stats.as_dict()
     assert truth["collisions"] == 0
+
+
+def test_the_mission_meets_the_worker_and_comes_back_to_the_start(bench_run) -> None:
+    runtime, out, _ = bench_run
+    mission = runtime.instances["fusion"]
+    to_states = [t["to"] for t in mission.transitions]
+    assert "avoiding" in to_states and to_states[-1] == "done"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stop_reason"] == "inspection mission done: back at the start"
+    assert summary["success"] is True and summary["collisions"] == 0
+    assert abs(runtime.instances["sim"].sim.state_at(summary["sim_time_s"]).x - 1.0) < 0.5  # the world's start
 
 
 def test_grades_and_the_report(bench_run) -> None:

@@ -95,6 +95,9 @@ class InspectionMission(FusionPolicy):
         arrive_tolerance_m: float = Field(0.15, gt=0)
         start_delay_s: float = Field(0.0, ge=0)
         stuck_timeout_s: float = Field(60.0, gt=0, description="abort after no progress for this long")
+        leg_retries: int = Field(20, ge=0, description="a delegated leg that fails (a goal occupied by someone "
+                                 "passing) is planned again this many times before the mission aborts")
+        leg_retry_s: float = Field(3.0, ge=0, description="wait before planning a failed leg again")
         speed: float | None = Field(None, gt=0, description="built-in follower speed; default robot cruise")
         lookahead_m: float = Field(0.6, gt=0)
         stop_distance_m: float = Field(0.3, gt=0, description="built-in follower: stop for obstacles this near")
@@ -133,6 +136,9 @@ class InspectionMission(FusionPolicy):
         self._leg_target: float | None = None
         self._leg_stats: list[dict[str, Any]] = []
         self._progress = (math.inf, 0.0)  # (distance to target, stamp) of the last real progress
+        self._leg_failures = 0  # consecutive failed attempts at the current target
+        self._retry_at = -math.inf
+        self.leg_retries_used = 0
         self._chainage = self.route.start_chainage
         self._furthest = self.route.start_chainage
         self._t = 0.0
@@ -380,8 +386,13 @@ class InspectionMission(FusionPolicy):
         at_start = self._resume_state is MissionState.RETURNING
         if remaining <= self.config.arrive_tolerance_m:
             return self._arrived(t, cp, at_start)
+        if t < self._retry_at:
+            return VelocityCommand(t, 0.0, 0.0)
         if self._leg_target is None or abs(self._leg_target - target) > 1e-9:
+            progress = self._progress
             self._open_leg(target, inputs.pose)
+            if self._leg_failures:
+                self._progress = progress  # a retry is not progress: the stuck timer runs on
         if remaining < self._progress[0] - 0.05:
             self._progress = (remaining, t)
         elif t - self._progress[1] > self.config.stuck_timeout_s:
@@ -395,7 +406,15 @@ class InspectionMission(FusionPolicy):
                     return self._arrived(t, cp, at_start)
                 failure = getattr(self.nav, "failure", None) or "navigation failed"
                 self._close_leg()
-                self._transition(MissionState.ABORTED, f"navigation: {failure}")
+                if self._leg_failures < self.config.leg_retries:
+                    self._leg_failures += 1
+                    self.leg_retries_used += 1
+                    self._retry_at = t + self.config.leg_retry_s
+                    log.warning("leg to chainage %.1f m failed (%s): planning it again in %g s (%d of %d)",
+                                target, failure, self.config.leg_retry_s, self._leg_failures,
+                                self.config.leg_retries)
+                    return VelocityCommand(t, 0.0, 0.0)
+                self._transition(MissionState.ABORTED, f"navigation: {failure} ({self._leg_failures} retries)")
                 return VelocityCommand(t, 0.0, 0.0)
             avoiding = getattr(self.nav, "mode", "") == "avoid"
         else:
@@ -407,6 +426,7 @@ class InspectionMission(FusionPolicy):
         return command
 
     def _arrived(self, t: float, cp: CheckpointSpec | None, at_start: bool) -> VelocityCommand:
+        self._leg_failures = 0
         stop = VelocityCommand(t, 0.0, 0.0)
         if cp is not None:
             self._arrive_checkpoint(cp)
@@ -530,6 +550,7 @@ class InspectionMission(FusionPolicy):
             "path_length_m": round(self.travelled, 4),
             "furthest_chainage_m": round(self._furthest, 3),
             "checkpoints_done": len(self.done_checkpoints),
+            "leg_retries": self.leg_retries_used,
             "checkpoints_skipped": len(self.skipped_checkpoints),
             "checkpoints_total": len(self.checkpoints),
             "flooded_from_m": self.flooded_from,

@@ -175,3 +175,65 @@ def test_legs_are_delegated_to_the_proposed_fusion_policy(tmp_path: Path) -> Non
     assert stats["tracking_error_m"] < 0.10
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] is True and summary["tracking_error_m"] == stats["tracking_error_m"]
+
+
+class _FlakyNavigation:
+    """A delegate whose first ``failures`` legs fail at once (a goal occupied by someone passing)."""
+
+    name = "flaky"
+
+    def __init__(self, failures: int) -> None:
+        self.failures = failures
+        self.goals: list[tuple[float, float]] = []
+        self.finished = self.success = False
+        self.failure: str | None = None
+        self.mode = "track"
+
+    def set_goal(self, x: float, y: float) -> None:
+        self.goals.append((x, y))
+        failed = len(self.goals) <= self.failures
+        self.finished, self.success = failed, False
+        self.failure = "global planning failed: GoalOccupied" if failed else None
+
+    def step(self, inputs):
+        from trenchbot.core.messages import VelocityCommand
+
+        return VelocityCommand(inputs.stamp, 0.2, 0.0)
+
+    def stats(self) -> dict:
+        return {"failure": self.failure}
+
+
+def _drive_flaky(failures: int, **params):
+    from trenchbot.core.kinds import ControlInput
+    from trenchbot.core.messages import Pose2D, VelocityCommand
+
+    mission = InspectionMission({"length_m": 4.0, "checkpoint_every_m": None, "monitor": None, **params},
+                                context=RuntimeContext())
+    mission.setup()
+    mission.monitor = None
+    nav = _FlakyNavigation(failures)
+    mission.nav = nav
+    x = 0.0
+    for k in range(400):
+        t = 0.1 * k
+        if nav.goals and not nav.finished:
+            x = min(x + 0.02, 4.0)  # the delegate drives once a leg is planned
+        cmd = mission.step(ControlInput(t, Pose2D(x, 0.0, 0.0), VelocityCommand(t, 0.0, 0.0), None))
+        assert cmd is not None
+        if mission.mission_state.value in ("returning", "done", "aborted"):
+            break
+    return mission, nav
+
+
+def test_a_failed_leg_is_planned_again_after_a_pause() -> None:
+    mission, nav = _drive_flaky(2, leg_retry_s=1.0)
+    assert mission.mission_state.value == "returning"  # the route end was reached
+    assert len(nav.goals) == 3 and len(set(nav.goals)) == 1
+    assert mission.stats()["leg_retries"] == 2
+
+
+def test_a_leg_that_keeps_failing_aborts_after_its_retries() -> None:
+    mission, nav = _drive_flaky(10, leg_retries=2, leg_retry_s=0.5)
+    assert mission.mission_state.value == "aborted" and len(nav.goals) == 3
+    assert "GoalOccupied (2 retries)" in mission.transitions[-1]["reason"]

@@ -5,6 +5,13 @@ beam passes through, so a cell that held a moving obstacle is cleared as soon as
 it again (Nav2's obstacle layer clearing): no ghost obstacles. Cells not hit for
 ``persistence_s`` drop out as well (an obstacle that left the field of view of a narrow sensor).
 
+*Held* returns: a fused scan's slots that came from the depth camera's pseudo-laser (something
+the LIDAR plane passes under or over, such as a bracket arm at 0.3 m above the floor) mark their
+cells as held for ``hold_s``. While a cell is held only another held beam (the camera seeing
+through it) clears it; a LIDAR beam crossing it says nothing about the height the camera saw.
+Without this, the LIDAR cleared a bracket arm the moment the camera lost sight of it (inside its
+0.6 m minimum range), seconds before the robot's body reached it.
+
 The grid is a square window of ``size_m`` centred on the robot, aligned to the global cell
 lattice (cell (i, j) covers [i, i+1) * resolution), and shifted as the robot moves.
 """
@@ -21,13 +28,15 @@ from trenchbot.core.messages import FloatArray, LaserScan, OccupancyGrid, Pose2D
 
 @numba.njit(cache=True)
 def _trace_scan(
-    logodds: np.ndarray, last_hit: np.ndarray, ox: float, oy: float, cos: np.ndarray, sin: np.ndarray,
-    ranges: np.ndarray, max_clear: float, hit: float, miss: float, clamp: float, stamp: float,
+    logodds: np.ndarray, last_hit: np.ndarray, held_hit: np.ndarray, ox: float, oy: float, cos: np.ndarray,
+    sin: np.ndarray, ranges: np.ndarray, held: np.ndarray, max_clear: float, hit: float, miss: float, clamp: float,
+    stamp: float, hold: float,
 ) -> None:  # pragma: no cover - compiled
     """Walk every beam through the grid (Amanatides-Woo): cells passed get ``-miss`` once per scan,
-    the cell of the return ``+hit``; a cell hit by any beam of this scan is not cleared by another."""
+    the cell of the return ``+hit``; a cell hit by any beam of this scan is not cleared by another.
+    A cell held (hit by a held beam within ``hold`` s) is cleared by held beams only."""
     n = logodds.shape[0]
-    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit
+    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed by any beam, 2 hit, 3 passed by a held beam
     for b in range(ranges.shape[0]):
         r = ranges[b]
         dx, dy = cos[b], sin[b]
@@ -35,6 +44,8 @@ def _trace_scan(
         hc, hr = int(math.floor(hx)), int(math.floor(hy))  # noqa: RUF046 - numba
         if 0 <= hc < n and 0 <= hr < n:
             touched[hr, hc] = 2
+            if held[b]:
+                held_hit[hr, hc] = stamp
         length = min(r, max_clear)
         c, row = int(math.floor(ox)), int(math.floor(oy))  # noqa: RUF046 - numba
         step_c = 1 if dx > 0 else -1
@@ -48,8 +59,9 @@ def _trace_scan(
             if c == hc and row == hr:
                 break
             if 0 <= c < n and 0 <= row < n:
-                if touched[row, c] == 0:
-                    touched[row, c] = 1
+                mark = touched[row, c]
+                if mark == 0 or (mark == 1 and held[b]):
+                    touched[row, c] = 3 if held[b] else 1
             elif t > 0:
                 break
             if t_c < t_r:
@@ -63,7 +75,7 @@ def _trace_scan(
     for i in range(n):
         for j in range(n):
             mark = touched[i, j]
-            if mark == 1:
+            if mark == 3 or (mark == 1 and stamp - held_hit[i, j] > hold):
                 logodds[i, j] = max(logodds[i, j] - miss, -clamp)
             elif mark == 2:
                 logodds[i, j] = min(logodds[i, j] + hit, clamp)
@@ -82,18 +94,23 @@ class ObstacleLayer:
         threshold: float = 0.6,
         persistence_s: float = 5.0,
         max_clear_range: float = 4.5,
+        hold_s: float = 10.0,
     ) -> None:
         if resolution <= 0 or size_m <= 2 * resolution:
             raise ConfigError(f"obstacle layer: bad geometry (resolution {resolution}, size {size_m})")
         if not 0 < threshold <= clamp:
             raise ConfigError(f"obstacle layer: threshold {threshold} must lie in (0, clamp={clamp}]")
+        if hold_s < 0:
+            raise ConfigError(f"obstacle layer: hold_s must not be negative (got {hold_s})")
         self.resolution = resolution
         self.cells = math.ceil(size_m / resolution)
         self.hit, self.miss, self.clamp, self.threshold = hit, miss, clamp, threshold
         self.persistence_s = persistence_s
         self.max_clear_range = max_clear_range
+        self.hold_s = hold_s
         self.logodds = np.zeros((self.cells, self.cells), dtype=np.float32)
         self.last_hit = np.full((self.cells, self.cells), -np.inf)
+        self.held_hit = np.full((self.cells, self.cells), -np.inf)  # last hit by a held beam
         self.origin = np.array([0, 0], dtype=np.int64)  # global (col, row) of logodds[0, 0]
         self._centred = False
         self.stamp = 0.0
@@ -113,6 +130,7 @@ class ObstacleLayer:
         shift = want - self.origin  # (dcol, drow)
         fresh = np.zeros_like(self.logodds)
         stamps = np.full_like(self.last_hit, -np.inf)
+        held = np.full_like(self.held_hit, -np.inf)
         n = self.cells
         src_c = slice(max(0, shift[0]), min(n, n + shift[0]))
         dst_c = slice(max(0, -shift[0]), min(n, n - shift[0]))
@@ -121,12 +139,18 @@ class ObstacleLayer:
         if src_c.start < src_c.stop and src_r.start < src_r.stop:
             fresh[dst_r, dst_c] = self.logodds[src_r, src_c]
             stamps[dst_r, dst_c] = self.last_hit[src_r, src_c]
-        self.logodds, self.last_hit, self.origin = fresh, stamps, want
+            held[dst_r, dst_c] = self.held_hit[src_r, src_c]
+        self.logodds, self.last_hit, self.held_hit, self.origin = fresh, stamps, held, want
 
     # ------------------------------------------------------------------ update
 
-    def update(self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None) -> None:
-        """Fuse one scan seen from ``sensor_pose`` (the sensor's pose in the map frame)."""
+    def update(
+        self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None, *, held: np.ndarray | None = None
+    ) -> None:
+        """Fuse one scan seen from ``sensor_pose`` (the sensor's pose in the map frame).
+
+        ``held``: per beam, True for returns of a sensor that sees what the LIDAR plane misses (the
+        depth slots of a fused scan); see the module docstring."""
         self.stamp = float(scan.header.stamp if stamp is None else stamp)
         self.recentre(sensor_pose.x, sensor_pose.y)
         res = self.resolution
@@ -138,20 +162,29 @@ class ObstacleLayer:
         use = valid | open_beam
         angles = scan.angles[use] + sensor_pose.yaw
         ranges = np.where(valid[use], raw[use], np.inf)
+        if held is None:
+            held_beams = np.zeros(len(ranges), dtype=np.bool_)
+        else:
+            held = np.asarray(held, dtype=np.bool_)
+            if held.shape != raw.shape:
+                raise ConfigError(f"obstacle layer: held mask has {held.shape} entries for {raw.shape} beams")
+            held_beams = np.ascontiguousarray(held[use] & valid[use])
         _trace_scan(
-            self.logodds, self.last_hit, (sensor_pose.x / res) - self.origin[0], (sensor_pose.y / res) - self.origin[1],
-            np.cos(angles), np.sin(angles), ranges / res, self.max_clear_range / res,
-            self.hit, self.miss, self.clamp, self.stamp,
+            self.logodds, self.last_hit, self.held_hit, (sensor_pose.x / res) - self.origin[0],
+            (sensor_pose.y / res) - self.origin[1], np.cos(angles), np.sin(angles), ranges / res, held_beams,
+            self.max_clear_range / res, self.hit, self.miss, self.clamp, self.stamp, self.hold_s,
         )
 
     def clear(self) -> None:
         self.logodds[:] = 0.0
         self.last_hit[:] = -np.inf
+        self.held_hit[:] = -np.inf
 
     # ------------------------------------------------------------------ queries
 
     def occupied_mask(self) -> np.ndarray:
-        fresh = (self.stamp - self.last_hit) <= self.persistence_s
+        """Cells above the threshold hit within ``persistence_s`` (held cells: within ``hold_s``)."""
+        fresh = ((self.stamp - self.last_hit) <= self.persistence_s) | ((self.stamp - self.held_hit) <= self.hold_s)
         return (self.logodds >= self.threshold) & fresh
 
     def occupied_points(self, centre: tuple[float, float] | None = None, radius: float | None = None) -> FloatArray:

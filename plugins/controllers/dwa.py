@@ -33,10 +33,11 @@ from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 from trenchbot.core.errors import ControllerError, NoValidTrajectory
 from trenchbot.core.kinds import ControlInput, Controller
-from trenchbot.core.messages import FloatArray, VelocityCommand
+from trenchbot.core.messages import FloatArray, Pose2D, VelocityCommand
 from trenchbot.core.plugin import PluginConfig
-from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose, scan_to_frame
+from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose, scan_to_frame, to_body
 from trenchbot.plugins.controllers.limits import MotionLimits
+from trenchbot.plugins.controllers.safety import rectangle_distance
 
 
 @dataclass(slots=True)
@@ -266,6 +267,21 @@ class DwaController(Controller):
         first = np.where(blocked.any(axis=1), np.argmax(blocked, axis=1), len(steps))
         return np.concatenate(([0.0], steps))[first]
 
+    def _exact_clearance(self, pose: Pose2D, traj: FloatArray, obstacles: FloatArray) -> tuple[float, FloatArray]:
+        """Body-rectangle distance to the obstacle points near the robot: now, and the minimum along each
+        rollout (S,); the points themselves, not the field (as the safety guard measures)."""
+        reach = math.hypot(self.half_length, self.half_width) + self.limits.max_linear * self.config.predict_time + 0.2
+        near = obstacles[np.hypot(obstacles[:, 0] - pose.x, obstacles[:, 1] - pose.y) <= reach]
+        if len(near) == 0:
+            return math.inf, np.full(traj.shape[0], math.inf)
+        now = float(rectangle_distance(to_body(near, pose), self.half_length, self.half_width).min())
+        x, y, yaw = traj[..., 0, None], traj[..., 1, None], traj[..., 2, None]  # (S, n, 1)
+        dx, dy = near[:, 0] - x, near[:, 1] - y
+        c, s = np.cos(yaw), np.sin(yaw)
+        local = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)  # (S, n, P, 2)
+        along = rectangle_distance(local, self.half_length, self.half_width).min(axis=(1, 2))
+        return now, along
+
     def obstacles_of(self, inputs: ControlInput) -> FloatArray:
         if inputs.obstacles is not None:
             obs = np.asarray(inputs.obstacles, dtype=np.float64).reshape(-1, 2)
@@ -329,10 +345,13 @@ class DwaController(Controller):
         first = np.where(colliding.any(axis=1), np.argmax(colliding, axis=1), n_t)
         t_collision = np.where(first < n_t, self.times[np.minimum(first, n_t - 1)], np.inf)
         if escape:
-            # already inside the margin: allow standing still and motions that take the body away
-            # (within half a field cell: sliding along an obstacle keeps the clearance, up to quantisation)
-            tol = c.field_resolution / 2
-            admissible = (min_clear >= start_clear - tol) | ((v == 0.0) & (w == 0.0))
+            # already inside the margin: allow standing still and motions that never bring the body nearer
+            # to an obstacle point than it is now (as the safety guard judges), measured on the points
+            # themselves: the distance field bottoms out at -point_radius on an obstacle's cell, so a
+            # rollout deeper into it looked no worse than standing there, and a tolerance of half a
+            # field cell per cycle let the body creep on into it cycle by cycle
+            now, along = self._exact_clearance(pose, traj, obstacles)
+            admissible = (along >= now - 1e-3) | ((v == 0.0) & (w == 0.0))
         else:
             t_stop = (
                 np.maximum(np.abs(v) / self.limits.linear_accel, np.abs(w) / self.limits.angular_accel)

@@ -32,10 +32,20 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
-from trenchbot.core.errors import ConfigError, ControllerError, PlanningError, StartOccupied
+from trenchbot.core.errors import ConfigError, ControllerError, GoalOccupied, PlanningError, StartOccupied
 from trenchbot.core.kinds import ControlInput, Controller, FusionPolicy, Planner, PlanResult, Slam
 from trenchbot.core.mapio import load_map
-from trenchbot.core.messages import FloatArray, Header, OccupancyGrid, Path, Pose2D, VelocityCommand
+from trenchbot.core.messages import (
+    FloatArray,
+    FusedScan,
+    Header,
+    LaserScan,
+    OccupancyGrid,
+    Path,
+    Pose2D,
+    ScanSource,
+    VelocityCommand,
+)
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose
 from trenchbot.plugins.controllers.limits import MotionLimits
@@ -82,6 +92,10 @@ class NavigationConfig(PluginConfig):
     tracker: str = Field("tracker", description="instance id of the path tracker")
     local_planner: str = Field("dwa", description="instance id of the local planner")
     slam: str | None = Field("slam", description="instance id of the SLAM plugin (map, degraded state)")
+    scan_fusion: str | None = Field(
+        "scan-fusion", description="instance id of the LIDAR/depth fusion stage whose slot provenance marks the "
+        "depth returns the obstacle layer holds (layer_hold_s); none or absent: every return is the LIDAR's",
+    )
     obstacle_lookahead: float = Field(1.5, gt=0, description="watch the global path this far ahead, m")
     path_clearance: float | None = Field(
         None, gt=0, description="a new obstacle nearer the path than this blocks it, m; default width/2 + 0.1"
@@ -92,6 +106,10 @@ class NavigationConfig(PluginConfig):
     layer_resolution: float = Field(0.05, gt=0)
     layer_size: float = Field(10.0, gt=1)
     layer_persistence_s: float = Field(3.0, gt=0, description="a cell not hit for this long is dropped, s")
+    layer_hold_s: float = Field(
+        10.0, ge=0, description="a cell the depth camera saw stays this long unless the camera sees through it "
+        "(LIDAR beams pass under or over what the camera sees), s",
+    )
     obstacle_range: float = Field(3.0, gt=0, description="obstacle points handed to DWA and the guard, m")
     stop_margin: float = Field(0.02, ge=0, description="safety guard margin around the body, m")
     degraded_timeout_s: float = Field(2.0, ge=0, description="stop when SLAM is degraded this long, s")
@@ -99,6 +117,28 @@ class NavigationConfig(PluginConfig):
     max_replans: int = Field(5, ge=0)
     plan_retry_s: float = Field(1.0, gt=0, description="retry a failed global plan after this, s")
     max_plan_failures: int = Field(10, ge=1, description="give up the mission after this many failed plans")
+    goal_search_radius: float = Field(
+        0.5, ge=0, description="a goal the planner finds occupied (within the inscribed radius of an obstacle) is "
+        "replaced by the nearest free cell this close to it; 0: no replacement, m",
+    )
+    goal_check_s: float = Field(
+        1.0, gt=0, description="how often, within goal_check_range, the goal is checked against the latest map: "
+        "a goal that became occupied, or a substitute that did, is replanned (a substituted goal that became "
+        "free too), s",
+    )
+    goal_check_range: float = Field(
+        2.0, ge=0, description="check the goal only this near it (the map is sharp there; a replan from there "
+        "is a short leg, not a new route), m",
+    )
+    max_goal_replans: int = Field(10, ge=0, description="replans for a goal that changed between free and occupied")
+    detour_max_ratio: float = Field(
+        3.0, gt=1, description="a path around an obstacle longer than this times the straight distance to the local "
+        "goal (plus one robot length) is not used as the detour reference",
+    )
+    detour_refresh_s: float = Field(
+        1.0, gt=0, description="while detouring, replan the reference this often when an obstacle now lies on it "
+        "or none was found (the obstacle moved), s",
+    )
     guard_detour_s: float = Field(
         1.0, ge=0, description="a safety stop this long while tracking makes any obstacle on the path a blockage, s"
     )
@@ -146,7 +186,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self.prior = load_map(path)
         self.path_clearance = c.path_clearance if c.path_clearance is not None else robot.width / 2 + 0.1
         self.layer = ObstacleLayer(
-            resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s
+            resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s,
+            hold_s=c.layer_hold_s,
         )
         self.guard = SafetyGuard(
             length=robot.length,
@@ -180,6 +221,14 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.replans = 0
         self.plan_failures = 0
         self._next_plan_at = -math.inf
+        self.plan_goal: tuple[float, float] | None = None  # where the global path ends (planning frame)
+        self.goal_substituted = False  # the goal was occupied: the path ends at the nearest free cell
+        self.plans = 0  # global plans found
+        self.goal_replans = 0
+        self._next_goal_check = -math.inf
+        self._approach: Path | None = None  # the straight last leg from a substitute to the occupied goal
+        self.guard_vetoes = 0  # DWA picks the guard would have stopped, replaced by the next best one
+        self.detour_replans = 0
         self.episodes = 0
         self.episode_until_s: float | None = None
         self.blockage: Blockage | None = None
@@ -210,6 +259,16 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         """Where a scan's frame sits on the robot: fused scans are in ``base_link``, raw ones in the LIDAR's."""
         return Pose2D() if frame_id.startswith("base_link") else self.lidar
 
+    def depth_slots(self, scan: LaserScan) -> np.ndarray | None:
+        """Which slots of ``scan`` the depth camera filled, when ``scan`` is the fusion stage's latest output."""
+        if self.config.scan_fusion is None:
+            return None
+        stage = self.context.instances.get(self.config.scan_fusion)
+        last = getattr(stage, "last", None)
+        if not isinstance(last, FusedScan) or last.scan is not scan or last.source.shape != scan.ranges.shape:
+            return None
+        return np.asarray(last.source == ScanSource.DEPTH.value)
+
     def set_goal(self, x: float, y: float) -> None:
         """A new mission: forget the last one's path and statistics."""
         self.goal = (float(x), float(y))
@@ -225,7 +284,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self.travelled += pose.distance_to(self.pose)
         self.pose = pose
         if inputs.scan is not None:
-            self.layer.update(pose.compose(self.sensor_mount(inputs.scan.header.frame_id)), inputs.scan)
+            sensor = pose.compose(self.sensor_mount(inputs.scan.header.frame_id))
+            self.layer.update(sensor, inputs.scan, held=self.depth_slots(inputs.scan))
         stop = VelocityCommand(t, 0.0, 0.0)
         if self.finished or self.goal is None:
             self.mode = "done" if self.finished else "idle"
@@ -242,12 +302,24 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self._finish(t, success=True)
             return stop
         self.obstacles = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range)
-        proj = self.global_cursor.project(pose.x, pose.y)
-        self._watch_progress(proj.s, t, pose)
-        if self.finished or self.global_path is None:
+        arrived = self._approach is None and self._at_substitute(pose, inputs.velocity)
+        if arrived and not self._goal_ahead(pose):
+            self._wait_for_goal(t)
             return stop
+        approach = arrived or self._approach is not None
+        if not approach:
+            self._check_goal(pose, t)
+            if self.finished or self.global_path is None or self.global_cursor is None:
+                return stop
+        proj = self.global_cursor.project(pose.x, pose.y)
+        if not approach:
+            self._watch_progress(proj.s, t, pose)
+            if self.finished or self.global_path is None:
+                return stop
         peer_inputs = ControlInput(t, pose, inputs.velocity, self.global_path, inputs.scan, self.obstacles)
-        command = self.navigate(peer_inputs, proj.s)
+        command = self._approach_goal(peer_inputs) if approach else self.navigate(peer_inputs, proj.s)
+        if self.finished:
+            return stop
         command = self.limits.clamp(command)
         degraded = bool(self.slam.degraded()) if self.slam is not None else False
         command, reason = self.guard.filter(t, pose, command, self.obstacles, degraded=degraded)
@@ -287,25 +359,41 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             grid = pad_to_include(grid, goal.x, goal.y, margin=1.5)
         return grid, self.origin
 
-    def _plan(self, pose: Pose2D, t: float, *, with_obstacles: bool = False) -> bool:
-        if t < self._next_plan_at:
+    def _plan(
+        self, pose: Pose2D, t: float, *, with_obstacles: bool = False, substitute: bool = True, counted: bool = True
+    ) -> bool:
+        """Plan the global path from ``pose`` to the goal; an occupied goal (``substitute``) gives way to the
+        nearest free cell within ``goal_search_radius``. A failure is retried after ``plan_retry_s`` and,
+        ``counted``, counts: ``max_plan_failures`` of them end the mission. The last path stays on failure."""
+        if counted and t < self._next_plan_at:
             return False
         assert self.goal is not None
         grid, frame = self.static_grid()
+        if self.plans > 0:
+            grid = self._clear_seen_free(grid, frame)
         if with_obstacles:
             grid = self._burn_obstacles(grid, frame)
         start = frame.inverse().compose(pose)
         goal = frame.inverse().compose(Pose2D(self.goal[0], self.goal[1], pose.yaw))
         self.mode = "planning"
-        result = self._plan_on(grid, start, goal)
+        radius = self.config.goal_search_radius if substitute else 0.0
+        result, target = self._plan_on(grid, start, goal, goal_radius=radius)
         self.plan_result = result
         if not result.found or result.path is None or len(result.path) == 0:
+            if not counted:
+                return False
             self.plan_failures += 1
             self.failure = f"global planning failed: {result.reason or 'no path'}"
             self._next_plan_at = t + self.config.plan_retry_s
             if self.plan_failures >= self.config.max_plan_failures:
                 self._finish(t, success=False)
             return False
+        self.plans += 1
+        self._next_goal_check = t + self.config.goal_check_s
+        end = frame.compose(target)
+        self.plan_goal = (end.x, end.y)
+        self.goal_substituted = target.distance_to(goal) > 1e-9
+        self._approach = None
         pts = result.path.points
         if frame != Pose2D():
             c, s = math.cos(frame.yaw), math.sin(frame.yaw)
@@ -325,34 +413,158 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self.context.publish(f"{self.instance_id}/global", self.global_path)
         return True
 
-    def _plan_on(self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D) -> PlanResult:
-        """The planner's answer; a start inside an obstacle's inflation (the robot stopped beside it) is
-        retried once with the cells under the robot's body cleared: the body is there, nothing else is."""
-        try:
-            return self.planner.plan(grid, start, goal)
-        except StartOccupied:
-            cleared = clear_disc(grid, start.x, start.y, self.robot.width / 2 + 0.1)
+    def _plan_on(
+        self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D, *, goal_radius: float = 0.0
+    ) -> tuple[PlanResult, Pose2D]:
+        """The planner's answer and the goal it planned to.
+
+        A start inside an obstacle's inflation (the robot stopped beside it) is retried once with the
+        cells under the robot's body cleared: the body is there, nothing else is. A goal inside an
+        obstacle's inflation is, with ``goal_radius`` > 0, replaced once by the nearest free cell within
+        that radius (:meth:`nearest_free_goal`), as Nav2's planners do with their goal tolerance."""
+        start_cleared = False
+        for _ in range(3):
             try:
-                return self.planner.plan(cleared, start, goal)
+                return self.planner.plan(grid, start, goal), goal
+            except StartOccupied as exc:
+                if start_cleared:
+                    return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}"), goal
+                grid = clear_disc(grid, start.x, start.y, self.robot.width / 2 + 0.1)
+                start_cleared = True
+            except GoalOccupied as exc:
+                free = self.nearest_free_goal(grid, goal, goal_radius) if goal_radius > 0 else None
+                if free is None:
+                    extra = f"; no free cell within {goal_radius:.2f} m of it" if goal_radius > 0 else ""
+                    return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}{extra}"), goal
+                goal, goal_radius = free, 0.0
             except PlanningError as exc:
-                return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
-        except PlanningError as exc:
-            return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}")
+                return PlanResult(found=False, reason=f"{type(exc).__name__}: {exc}"), goal
+        return PlanResult(found=False, reason="planning gave up: start and goal both occupied"), goal
+
+    def blocked_cells(self, grid: OccupancyGrid) -> np.ndarray:
+        """The cells the global planner refuses for the robot's centre (its costmap's lethal and inscribed
+        cells), or, for a planner without a costmap, the occupied cells grown by the robot's half width."""
+        costmap = getattr(self.planner, "costmap", None)
+        if callable(costmap):
+            return np.asarray(costmap(grid).blocked, dtype=bool)
+        from scipy.ndimage import distance_transform_edt
+
+        occupied = grid.occupied_mask()
+        if not occupied.any():
+            return occupied
+        return np.asarray(distance_transform_edt(~occupied) * grid.resolution <= self.robot.width / 2)
+
+    def goal_blocked(self, grid: OccupancyGrid, goal: Pose2D) -> bool | None:
+        """Whether the planner would refuse ``goal`` (grid frame) on ``grid``; None when it lies outside."""
+        row, col = grid.world_to_cell(goal.x, goal.y)
+        if not grid.in_bounds(row, col):
+            return None
+        return bool(self.blocked_cells(grid)[row, col])
+
+    def nearest_free_goal(self, grid: OccupancyGrid, goal: Pose2D, radius: float) -> Pose2D | None:
+        """The free cell nearest ``goal`` (grid frame) within ``radius``: cells the map has seen free before
+        unknown ones (an unknown cell beyond a wall is no substitute for a goal inside the trench)."""
+        res = grid.resolution
+        row, col = grid.world_to_cell(goal.x, goal.y)
+        reach = math.ceil(radius / res)
+        r0, r1 = max(0, row - reach), min(grid.height, row + reach + 1)
+        c0, c1 = max(0, col - reach), min(grid.width, col + reach + 1)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        free = ~self.blocked_cells(grid)[r0:r1, c0:c1]
+        rows, cols = np.mgrid[r0:r1, c0:c1]
+        xs = grid.origin.x + (cols + 0.5) * res
+        ys = grid.origin.y + (rows + 0.5) * res
+        dist = np.hypot(xs - goal.x, ys - goal.y)
+        ok = free & (dist <= radius + 1e-9)
+        if not ok.any():
+            return None
+        unknown = grid.data[r0:r1, c0:c1] < 0
+        rank = np.where(ok, dist + np.where(unknown, 2.0 * radius + 1.0, 0.0), np.inf)
+        k = int(np.argmin(rank))
+        i, j = np.unravel_index(k, rank.shape)
+        return Pose2D(float(xs[i, j]), float(ys[i, j]), goal.yaw)
 
     def local_reference(self, start: Pose2D, goal: tuple[float, float]) -> FloatArray | None:
         """A path from ``start`` around what the obstacle layer sees to ``goal`` (the global planner on the
-        layer's window, unknown cells free), or None when there is none."""
+        layer's window), or None when there is none or it is no detour but a long way round
+        (``detour_max_ratio``).
+
+        The layer's cells: occupied, seen free, or never seen; a never-seen cell takes the static map's
+        word (occupied there: blocked, otherwise free). Without it the window's unseen cells outside the
+        trench walls were free, and with the trench blocked for a moment (a box crossing it) the
+        reference went back out through a gap in the seen wall and round behind it."""
         grid = self.layer.to_occupancy_grid()
         data = grid.data.copy()
-        data[data < 0] = 0
+        unknown = data < 0
+        data[unknown] = 0
+        if unknown.any():
+            rows, cols = np.nonzero(unknown)
+            pts = np.column_stack(
+                (grid.origin.x + (cols + 0.5) * grid.resolution, grid.origin.y + (rows + 0.5) * grid.resolution)
+            )
+            static = self._static_occupied(pts)
+            data[rows[static], cols[static]] = 100
         local = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
-        result = self._plan_on(local, start, Pose2D(goal[0], goal[1], start.yaw))
+        result, _ = self._plan_on(local, start, Pose2D(goal[0], goal[1], start.yaw))
         if not result.found or result.path is None or len(result.path) < 2:
             return None
-        return result.path.points
+        pts = result.path.points
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        direct = math.hypot(goal[0] - start.x, goal[1] - start.y)
+        if length > self.config.detour_max_ratio * direct + self.robot.length:
+            return None
+        return pts
+
+    def _static_occupied(self, points: FloatArray) -> np.ndarray:
+        """Which planning-frame points fall in an occupied cell of the current static map (False outside it)."""
+        grid, frame = self.static_grid()
+        if frame != Pose2D():
+            c, s = math.cos(-frame.yaw), math.sin(-frame.yaw)
+            dx, dy = points[:, 0] - frame.x, points[:, 1] - frame.y
+            points = np.column_stack((c * dx - s * dy, s * dx + c * dy))
+        col = np.floor((points[:, 0] - grid.origin.x) / grid.resolution).astype(np.int64)
+        row = np.floor((points[:, 1] - grid.origin.y) / grid.resolution).astype(np.int64)
+        inside = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
+        out = np.zeros(len(points), dtype=bool)
+        out[inside] = grid.occupied_mask()[row[inside], col[inside]]
+        return out
 
     def on_new_path(self, path: Path, t: float) -> None:
         """Called when a global path is (re)planned."""
+
+    def _clear_seen_free(self, grid: OccupancyGrid, frame: Pose2D) -> OccupancyGrid:
+        """The grid with its occupied cells freed where the obstacle layer has seen free space all round
+        (the cell and its eight neighbours: a wall the beams end at is never cleared) and the depth camera
+        never saw anything (the LIDAR passes under a bracket arm: its cells look free to it). A SLAM map
+        keeps a moving obstacle's trail for a while (a box that crossed the trench is a wall across it);
+        a replan must not take that for the trench being closed and go round behind the walls."""
+        layer = self.layer
+        seen_free = (layer.logodds < 0) & ~np.isfinite(layer.held_hit)  # never seen by the depth camera
+        if not seen_free.any():
+            return grid
+        from scipy.ndimage import binary_erosion
+
+        seen_free = binary_erosion(seen_free, structure=np.ones((3, 3), dtype=bool), border_value=False)
+        occupied = grid.data >= 65
+        rows, cols = np.nonzero(occupied)
+        if len(rows) == 0:
+            return grid
+        res = grid.resolution
+        gx = grid.origin.x + (cols + 0.5) * res
+        gy = grid.origin.y + (rows + 0.5) * res
+        c, s = math.cos(frame.yaw), math.sin(frame.yaw)
+        px, py = frame.x + c * gx - s * gy, frame.y + s * gx + c * gy
+        lc = np.floor(px / layer.resolution).astype(np.int64) - layer.origin[0]
+        lr = np.floor(py / layer.resolution).astype(np.int64) - layer.origin[1]
+        inside = (lr >= 0) & (lr < layer.cells) & (lc >= 0) & (lc < layer.cells)
+        clear = np.zeros(len(rows), dtype=bool)
+        clear[inside] = seen_free[lr[inside], lc[inside]]
+        if not clear.any():
+            return grid
+        data = grid.data.copy()
+        data[rows[clear], cols[clear]] = 0
+        return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
     def _burn_obstacles(self, grid: OccupancyGrid, frame: Pose2D) -> OccupancyGrid:
         """The grid with the layer's new obstacles marked occupied (for a replan around them)."""
@@ -370,6 +582,86 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             ok = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
             data[rows[ok], cols[ok]] = 100
         return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+
+    # ------------------------------------------------------------------ the goal
+
+    def _at_substitute(self, pose: Pose2D, velocity: VelocityCommand) -> bool:
+        """At the end of a path that ends short of an occupied goal: within ``goal_tolerance`` of it and
+        stopped there (or within 5 cm)."""
+        if not self.goal_substituted or self.plan_goal is None:
+            return False
+        d = math.hypot(self.plan_goal[0] - pose.x, self.plan_goal[1] - pose.y)
+        stopped = abs(velocity.linear) < 1e-3 and abs(velocity.angular) < 1e-3
+        return d < self.config.goal_tolerance and (stopped or d < 0.05)
+
+    def _goal_ahead(self, pose: Pose2D) -> bool:
+        """The goal lies within ``goal_search_radius`` and within 60 degrees of the heading: a last leg
+        straight on, not a turn on the spot beside whatever occupies the goal."""
+        assert self.goal is not None
+        dx, dy = self.goal[0] - pose.x, self.goal[1] - pose.y
+        if math.hypot(dx, dy) > max(self.config.goal_search_radius, self.config.goal_tolerance):
+            return False
+        bearing = math.atan2(dy, dx) - pose.yaw
+        return abs(math.atan2(math.sin(bearing), math.cos(bearing))) <= math.radians(60.0)
+
+    def _wait_for_goal(self, t: float) -> None:
+        """At the nearest free cell of an occupied goal that is no straight leg away: hold still and
+        replan the goal itself every ``plan_retry_s``; each failure counts towards ``max_plan_failures``."""
+        self.mode = "waiting for the goal"
+        self._progress_mark = (self._progress_mark[0], t)
+        assert self.pose is not None
+        if t >= self._next_plan_at and not self._plan(self.pose, t, substitute=False) and not self.finished:
+            self.mode = "waiting for the goal"
+
+    def _approach_goal(self, inputs: ControlInput) -> VelocityCommand:
+        """From the nearest free cell of an occupied goal, the last centimetres: DWA on the straight segment
+        to the goal itself, against the obstacle layer with the body's exact outline and the safety guard
+        (the planner's inscribed radius is a margin for whole paths, wider than the body). Meanwhile the
+        goal itself is replanned every ``plan_retry_s`` (what occupies it on the map may have gone); each
+        failed plan counts towards ``max_plan_failures``, so a goal that stays out of reach ends the mission."""
+        assert self.goal is not None
+        t, pose = inputs.stamp, inputs.pose
+        if self._approach is None:
+            pts = densify(np.array([[pose.x, pose.y], [self.goal[0], self.goal[1]]]), PATH_SPACING)
+            self._approach = Path(Header(t, "map"), pts)
+            self.local.reset()
+            self.local_planner_calls += 1
+        self.mode = "approaching the goal"
+        self._progress_mark = (self._progress_mark[0], t)
+        if t >= self._next_plan_at and self._plan(inputs.pose, t, substitute=False):
+            return self.navigate(
+                ControlInput(t, pose, inputs.velocity, self.global_path, inputs.scan, inputs.obstacles),
+                self.global_cursor.project(pose.x, pose.y).s if self.global_cursor is not None else 0.0,
+            )
+        if self.finished:
+            return VelocityCommand(t, 0.0, 0.0)
+        return self.run_local_planner(inputs, self._approach)
+
+    def _check_goal(self, pose: Pose2D, t: float) -> None:
+        """Within ``goal_check_range`` of the path's end, every ``goal_check_s``: replan when the latest map
+        has the goal occupied while the path leads to it (the map the path was planned on may not have
+        covered it yet), has the substitute occupied, or has a substituted goal free again. A failed
+        replan keeps the last path and counts nothing."""
+        c = self.config
+        if t < self._next_goal_check or self.goal is None or self.goal_replans >= c.max_goal_replans:
+            return
+        end_xy = self.plan_goal if self.plan_goal is not None else self.goal
+        if math.hypot(end_xy[0] - pose.x, end_xy[1] - pose.y) > c.goal_check_range:
+            return
+        self._next_goal_check = t + c.goal_check_s
+        grid, frame = self.static_grid()
+        grid = self._clear_seen_free(grid, frame)  # as a replan would see it
+        goal = frame.inverse().compose(Pose2D(self.goal[0], self.goal[1], 0.0))
+        blocked = self.goal_blocked(grid, goal)
+        if blocked is None:
+            return
+        if self.goal_substituted and self.plan_goal is not None:
+            end = frame.inverse().compose(Pose2D(self.plan_goal[0], self.plan_goal[1], 0.0))
+            replan = not blocked or bool(self.goal_blocked(grid, end))
+        else:
+            replan = blocked
+        if replan and self._plan(pose, t, counted=False):
+            self.goal_replans += 1
 
     def _watch_progress(self, s: float, t: float, pose: Pose2D) -> None:
         """Replan (with the new obstacles in the map) when the robot made no progress for a while."""
@@ -495,14 +787,36 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
     # ------------------------------------------------------------------ peers
 
     def run_local_planner(self, inputs: ControlInput, path: Path) -> VelocityCommand:
-        """One DWA cycle towards ``path``'s last point; a stop when it finds no admissible trajectory."""
+        """One DWA cycle towards ``path``'s last point; a stop when it finds no admissible trajectory.
+
+        DWA's pick must also pass the safety guard: when the guard would stop it, the cheapest of DWA's
+        admissible samples that the guard lets through is sent instead (a stop when there is none).
+        The two check a body near an obstacle differently (DWA on a distance field with half a cell
+        of tolerance, the guard on the points themselves); without this DWA proposed the same vetoed
+        motion every cycle and the robot stood beside the obstacle until the mission gave up."""
         self.local_planner_cycles += 1
         local_inputs = ControlInput(inputs.stamp, inputs.pose, inputs.velocity, path, inputs.scan, inputs.obstacles)
         try:
-            return self.local.compute(local_inputs)
+            command = self.local.compute(local_inputs)
         except ControllerError:
             self.local_planner_failures += 1
             return VelocityCommand(inputs.stamp, 0.0, 0.0)
+        obstacles = inputs.obstacles if inputs.obstacles is not None else np.zeros((0, 2))
+        if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(command), obstacles):
+            return command
+        result = getattr(self.local, "last_result", None)
+        cost = getattr(result, "cost", None)
+        samples = getattr(result, "samples", None)
+        if cost is None or samples is None:
+            return command  # the guard stops it
+        self.guard_vetoes += 1
+        for i in np.argsort(cost, kind="stable"):
+            if not math.isfinite(float(cost[i])):
+                break
+            candidate = VelocityCommand(inputs.stamp, float(samples[i, 0]), float(samples[i, 1]))
+            if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(candidate), obstacles):
+                return candidate
+        return VelocityCommand(inputs.stamp, 0.0, 0.0)
 
     # ------------------------------------------------------------------ diagnostics
 
@@ -556,6 +870,11 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             "obstacle_episodes": self.episodes,
             "replans": self.replans,
             "plan_failures": self.plan_failures,
+            "goal_replans": self.goal_replans,
+            "goal_substituted": self.goal_substituted,
+            "plan_goal": [round(v, 3) for v in self.plan_goal] if self.plan_goal is not None else None,
+            "guard_vetoes": self.guard_vetoes,
+            "detour_replans": self.detour_replans,
             "collision_stops": self.guard.collision_stops,
             "pose_lost_stops": self.guard.pose_lost_stops,
         }

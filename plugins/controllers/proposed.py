@@ -11,7 +11,10 @@
   the global path passes it) the tracker **resumes** the global path from there.
 
 A local goal that the obstacle has moved onto, or an obstacle that grew past it, starts a new
-detour from where the robot is (counted as another local planner call).
+detour from where the robot is (counted as another local planner call). Within one detour the
+reference is replanned every ``detour_refresh_s`` while an obstacle lies on it or none was found
+(a box that was crossing the trench when the detour began has moved on): same local goal, same
+local planner call, counted as ``detour_replans``.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial import cKDTree
 from trenchbot.core.kinds import ControlInput
 from trenchbot.core.messages import Header, Path, VelocityCommand
 from trenchbot.plugins.controllers.geometry import densify
@@ -41,6 +45,11 @@ class ProposedFusion(NavigationPolicy):
 
     config: Config
 
+    def _reset_mission(self) -> None:
+        super()._reset_mission()
+        self._reference_planned = False  # the detour's reference was planned, not the straight fallback
+        self._next_refresh = -math.inf
+
     def on_new_path(self, path: Path, t: float) -> None:
         self.mode = "track"
         self.local_path = None
@@ -57,8 +66,38 @@ class ProposedFusion(NavigationPolicy):
         start = np.array([inputs.pose.x, inputs.pose.y])
         goal = np.array(blockage.local_goal)
         reference = self.local_reference(inputs.pose, blockage.local_goal) if self.config.local_reference else None
+        self._reference_planned = reference is not None
+        self._next_refresh = inputs.stamp + self.config.detour_refresh_s
         if reference is None:
             reference = np.vstack((start, goal))
+        self.local_path = Path(Header(inputs.stamp, "map"), densify(reference, 0.05))
+        self.local.reset()
+
+    def _reference_blocked(self, inputs: ControlInput) -> bool:
+        """An obstacle point within half the robot's width of the reference ahead of the robot."""
+        assert self.local_path is not None
+        obstacles = inputs.obstacles
+        if obstacles is None or len(obstacles) == 0:
+            return False
+        pts = self.local_path.points
+        nearest = int(np.argmin(np.hypot(pts[:, 0] - inputs.pose.x, pts[:, 1] - inputs.pose.y)))
+        ahead = pts[nearest:]
+        dist, _ = cKDTree(obstacles).query(ahead, distance_upper_bound=self.robot.width / 2)
+        return bool(np.isfinite(dist).any())
+
+    def _refresh_detour(self, inputs: ControlInput) -> None:
+        """Replan the detour's reference (same local goal) when an obstacle moved onto it or none was found."""
+        c = self.config
+        if not c.local_reference or inputs.stamp < self._next_refresh or self.blockage is None:
+            return
+        self._next_refresh = inputs.stamp + c.detour_refresh_s
+        if self._reference_planned and not self._reference_blocked(inputs):
+            return
+        reference = self.local_reference(inputs.pose, self.blockage.local_goal)
+        if reference is None:
+            return
+        self._reference_planned = True
+        self.detour_replans += 1
         self.local_path = Path(Header(inputs.stamp, "map"), densify(reference, 0.05))
         self.local.reset()
 
@@ -84,6 +123,9 @@ class ProposedFusion(NavigationPolicy):
                 again = self.find_blockage(s)
                 if again is not None and again.s_to > self.blockage.s_to + 0.2:
                     self._start_detour(inputs, again)  # the obstacle moved on or grew: a new local goal
+                else:
+                    self._refresh_detour(inputs)
+                assert self.local_path is not None
                 return self.run_local_planner(inputs, self.local_path)
         blockage = self.find_blockage(s)
         if blockage is None and self.guard_blocked(inputs.stamp):

@@ -7,10 +7,12 @@ it again (Nav2's obstacle layer clearing): no ghost obstacles. Cells not hit for
 
 *Held* returns: a fused scan's slots that came from the depth camera's pseudo-laser (something
 the LIDAR plane passes under or over, such as a bracket arm at 0.3 m above the floor) mark their
-cells as held for ``hold_s``. While a cell is held only another held beam (the camera seeing
-through it) clears it; a LIDAR beam crossing it says nothing about the height the camera saw.
+cells as held for ``hold_s``. No beam clears a held cell before that: a LIDAR beam crossing it says
+nothing about the height the camera saw, and the camera's own beams, traced from the robot's centre
+rather than from the camera 0.22 m ahead of it, cross a thin arm's cells on their way past it.
 Without this, the LIDAR cleared a bracket arm the moment the camera lost sight of it (inside its
-0.6 m minimum range), seconds before the robot's body reached it.
+0.6 m minimum range), seconds before the robot's body reached it. The price: something only the
+camera sees that moves away stays for up to ``hold_s``.
 
 The grid is a square window of ``size_m`` centred on the robot, aligned to the global cell
 lattice (cell (i, j) covers [i, i+1) * resolution), and shifted as the robot moves.
@@ -34,9 +36,9 @@ def _trace_scan(
 ) -> None:  # pragma: no cover - compiled
     """Walk every beam through the grid (Amanatides-Woo): cells passed get ``-miss`` once per scan,
     the cell of the return ``+hit``; a cell hit by any beam of this scan is not cleared by another.
-    A cell held (hit by a held beam within ``hold`` s) is cleared by held beams only."""
+    A held cell (hit by a held beam within ``hold`` s) is not cleared."""
     n = logodds.shape[0]
-    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed by any beam, 2 hit, 3 passed by a held beam
+    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit
     for b in range(ranges.shape[0]):
         r = ranges[b]
         dx, dy = cos[b], sin[b]
@@ -59,9 +61,8 @@ def _trace_scan(
             if c == hc and row == hr:
                 break
             if 0 <= c < n and 0 <= row < n:
-                mark = touched[row, c]
-                if mark == 0 or (mark == 1 and held[b]):
-                    touched[row, c] = 3 if held[b] else 1
+                if touched[row, c] == 0:
+                    touched[row, c] = 1
             elif t > 0:
                 break
             if t_c < t_r:
@@ -75,7 +76,7 @@ def _trace_scan(
     for i in range(n):
         for j in range(n):
             mark = touched[i, j]
-            if mark == 3 or (mark == 1 and stamp - held_hit[i, j] > hold):
+            if mark == 1 and stamp - held_hit[i, j] > hold:
                 logodds[i, j] = max(logodds[i, j] - miss, -clamp)
             elif mark == 2:
                 logodds[i, j] = min(logodds[i, j] + hit, clamp)

@@ -176,6 +176,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.robot = robot
         self.limits = MotionLimits.from_robot(robot)
         self.lidar = mount_pose(robot.mount("lidar"))
+        depth = mount_pose(robot.mount("depth")) if "depth" in robot.sensors else Pose2D()
+        self.camera = (depth.x, depth.y)  # the depth camera in base_link (the fused scan's frame)
         self.origin = Pose2D(*c.initial_pose)
         self.goal = c.goal
         self.prior: OccupancyGrid | None = None
@@ -285,7 +287,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.pose = pose
         if inputs.scan is not None:
             sensor = pose.compose(self.sensor_mount(inputs.scan.header.frame_id))
-            self.layer.update(sensor, inputs.scan, held=self.depth_slots(inputs.scan))
+            held = self.depth_slots(inputs.scan)
+            self.layer.update(sensor, inputs.scan, held=held, held_origin=self.camera if held is not None else None)
         stop = VelocityCommand(t, 0.0, 0.0)
         if self.finished or self.goal is None:
             self.mode = "done" if self.finished else "idle"

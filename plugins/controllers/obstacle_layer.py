@@ -7,12 +7,12 @@ it again (Nav2's obstacle layer clearing): no ghost obstacles. Cells not hit for
 
 *Held* returns: a fused scan's slots that came from the depth camera's pseudo-laser (something
 the LIDAR plane passes under or over, such as a bracket arm at 0.3 m above the floor) mark their
-cells as held for ``hold_s``. No beam clears a held cell before that: a LIDAR beam crossing it says
-nothing about the height the camera saw, and the camera's own beams, traced from the robot's centre
-rather than from the camera 0.22 m ahead of it, cross a thin arm's cells on their way past it.
-Without this, the LIDAR cleared a bracket arm the moment the camera lost sight of it (inside its
-0.6 m minimum range), seconds before the robot's body reached it. The price: something only the
-camera sees that moves away stays for up to ``hold_s``.
+cells as held for ``hold_s``. While a cell is held only another held beam (the camera seeing
+through it) clears it; a LIDAR beam crossing it says nothing about the height the camera saw.
+Held beams are traced from the camera (``held_origin``), not from the scan's origin: from the
+robot's centre, 0.22 m behind the camera, their rays crossed a thin arm's cells on the way past it.
+Without holding, the LIDAR cleared a bracket arm the moment the camera lost sight of it (inside its
+0.6 m minimum range), seconds before the robot's body reached it.
 
 The grid is a square window of ``size_m`` centred on the robot, aligned to the global cell
 lattice (cell (i, j) covers [i, i+1) * resolution), and shifted as the robot moves.
@@ -30,17 +30,19 @@ from trenchbot.core.messages import FloatArray, LaserScan, OccupancyGrid, Pose2D
 
 @numba.njit(cache=True)
 def _trace_scan(
-    logodds: np.ndarray, last_hit: np.ndarray, held_hit: np.ndarray, ox: float, oy: float, cos: np.ndarray,
-    sin: np.ndarray, ranges: np.ndarray, held: np.ndarray, max_clear: float, hit: float, miss: float, clamp: float,
-    stamp: float, hold: float,
+    logodds: np.ndarray, last_hit: np.ndarray, held_hit: np.ndarray, oxs: np.ndarray, oys: np.ndarray,
+    cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray, held: np.ndarray, max_clear: float, hit: float,
+    miss: float, clamp: float, stamp: float, hold: float,
 ) -> None:  # pragma: no cover - compiled
-    """Walk every beam through the grid (Amanatides-Woo): cells passed get ``-miss`` once per scan,
-    the cell of the return ``+hit``; a cell hit by any beam of this scan is not cleared by another.
-    A held cell (hit by a held beam within ``hold`` s) is not cleared."""
+    """Walk every beam (from its own origin) through the grid (Amanatides-Woo): cells passed get
+    ``-miss`` once per scan, the cell of the return ``+hit``; a cell hit by any beam of this scan is not
+    cleared by another. A held cell (hit by a held beam within ``hold`` s) is cleared by held beams
+    only (``touched`` 3)."""
     n = logodds.shape[0]
-    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit
+    touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit, 3 passed by a held beam
     for b in range(ranges.shape[0]):
         r = ranges[b]
+        ox, oy = oxs[b], oys[b]
         dx, dy = cos[b], sin[b]
         hx, hy = ox + dx * r, oy + dy * r
         hc, hr = int(math.floor(hx)), int(math.floor(hy))  # noqa: RUF046 - numba
@@ -61,8 +63,9 @@ def _trace_scan(
             if c == hc and row == hr:
                 break
             if 0 <= c < n and 0 <= row < n:
-                if touched[row, c] == 0:
-                    touched[row, c] = 1
+                mark = touched[row, c]
+                if mark == 0 or (mark == 1 and held[b]):
+                    touched[row, c] = 3 if held[b] else 1
             elif t > 0:
                 break
             if t_c < t_r:
@@ -76,7 +79,7 @@ def _trace_scan(
     for i in range(n):
         for j in range(n):
             mark = touched[i, j]
-            if mark == 1 and stamp - held_hit[i, j] > hold:
+            if mark == 3 or (mark == 1 and stamp - held_hit[i, j] > hold):
                 logodds[i, j] = max(logodds[i, j] - miss, -clamp)
             elif mark == 2:
                 logodds[i, j] = min(logodds[i, j] + hit, clamp)
@@ -146,12 +149,14 @@ class ObstacleLayer:
     # ------------------------------------------------------------------ update
 
     def update(
-        self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None, *, held: np.ndarray | None = None
+        self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None, *, held: np.ndarray | None = None,
+        held_origin: tuple[float, float] | None = None,
     ) -> None:
         """Fuse one scan seen from ``sensor_pose`` (the sensor's pose in the map frame).
 
         ``held``: per beam, True for returns of a sensor that sees what the LIDAR plane misses (the
-        depth slots of a fused scan); see the module docstring."""
+        depth slots of a fused scan); see the module docstring. ``held_origin``: where, in the scan's
+        frame, that sensor sits (the camera): held beams are traced from there to their returns."""
         self.stamp = float(scan.header.stamp if stamp is None else stamp)
         self.recentre(sensor_pose.x, sensor_pose.y)
         res = self.resolution
@@ -170,10 +175,28 @@ class ObstacleLayer:
             if held.shape != raw.shape:
                 raise ConfigError(f"obstacle layer: held mask has {held.shape} entries for {raw.shape} beams")
             held_beams = np.ascontiguousarray(held[use] & valid[use])
+        cos, sin = np.cos(angles), np.sin(angles)
+        ox = np.full(len(ranges), sensor_pose.x)
+        oy = np.full(len(ranges), sensor_pose.y)
+        if held_origin is not None and held_beams.any():
+            # the held returns as points, re-aimed from the camera: the LIDAR-frame ray from the robot's
+            # centre crosses cells the camera's line of sight does not (a thin arm's, on the way past it)
+            k = np.nonzero(held_beams)[0]
+            hx, hy = ox[k] + cos[k] * ranges[k], oy[k] + sin[k] * ranges[k]
+            c0, s0 = math.cos(sensor_pose.yaw), math.sin(sensor_pose.yaw)
+            cx = sensor_pose.x + c0 * held_origin[0] - s0 * held_origin[1]
+            cy = sensor_pose.y + s0 * held_origin[0] + c0 * held_origin[1]
+            length = np.hypot(hx - cx, hy - cy)
+            ok = length > 1e-6
+            k = k[ok]
+            ox[k], oy[k] = cx, cy
+            cos[k], sin[k] = (hx[ok] - cx) / length[ok], (hy[ok] - cy) / length[ok]
+            ranges = ranges.copy()
+            ranges[k] = length[ok]
         _trace_scan(
-            self.logodds, self.last_hit, self.held_hit, (sensor_pose.x / res) - self.origin[0],
-            (sensor_pose.y / res) - self.origin[1], np.cos(angles), np.sin(angles), ranges / res, held_beams,
-            self.max_clear_range / res, self.hit, self.miss, self.clamp, self.stamp, self.hold_s,
+            self.logodds, self.last_hit, self.held_hit, ox / res - self.origin[0], oy / res - self.origin[1],
+            cos, sin, ranges / res, held_beams, self.max_clear_range / res, self.hit, self.miss, self.clamp,
+            self.stamp, self.hold_s,
         )
 
     def clear(self) -> None:

@@ -161,14 +161,13 @@ def test_a_depth_return_is_held_against_lidar_beams_that_pass_under_it() -> None
     for k in range(3):
         plain.update(Pose2D(), _scan(0.2 + 0.1 * k, far))
     assert _arm_cells(plain) == 0  # without provenance the LIDAR clears it at once
-    # nor by the camera's own beams past it (traced from the robot's centre, not the camera's); it
-    # expires hold_s after the camera last saw it
+    # the camera seeing through the cell clears it; otherwise it expires after hold_s
     for k in range(3):
-        layer.update(Pose2D(), _scan(1.3 + 0.1 * k, far), held=ahead)
-    assert _arm_cells(layer) > 0
-    layer.update(Pose2D(), _scan(4.9, far), held=np.zeros(N, dtype=bool))
-    assert _arm_cells(layer) > 0
-    layer.update(Pose2D(), _scan(5.2, far), held=np.zeros(N, dtype=bool))
+        layer.update(Pose2D(), _scan(1.3 + 0.1 * k, far), held=ahead, held_origin=(0.22, 0.0))
+    assert _arm_cells(layer) == 0
+    for k in range(2):
+        layer.update(Pose2D(), _scan(2.0 + 0.1 * k, seen), held=ahead)
+    layer.update(Pose2D(), _scan(7.5, far), held=np.zeros(N, dtype=bool))
     assert _arm_cells(layer) == 0
     with pytest.raises(Exception, match="held mask"):
         layer.update(Pose2D(), _scan(8.0, far), held=np.zeros(3, dtype=bool))

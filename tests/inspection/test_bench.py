@@ -60,7 +60,9 @@ def test_the_mission_holds_then_refuses_the_flooded_section(bench_run) -> None:
     runtime, _, world = bench_run
     mission = runtime.instances["fusion"]
     to_states = [t["to"] for t in mission.transitions]
-    assert to_states[:5] == ["driving", "at_checkpoint", "driving", "at_checkpoint", "driving"]
+    route = [s for s in to_states if s != "avoiding"]  # the worker (or a DWA episode) may interrupt a leg
+    route = [s for i, s in enumerate(route) if i == 0 or s != route[i - 1]]
+    assert route[:5] == ["driving", "at_checkpoint", "driving", "at_checkpoint", "driving"]
     hold = next(t for t in mission.transitions if t["to"] == "alarm_hold")
     after = mission.transitions[mission.transitions.index(hold) + 1]
     assert "ch4" in hold["reason"] and after["t"] - hold["t"] == pytest.approx(15.0, abs=0.3)  # hold_timeout_s

@@ -229,6 +229,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.goal_replans = 0
         self._next_goal_check = -math.inf
         self._approach: Path | None = None  # the straight last leg from a substitute to the occupied goal
+        self._goal_lost = False  # the goal check found the path's end occupied and no way to a free cell
         self.guard_vetoes = 0  # DWA picks the guard would have stopped, replaced by the next best one
         self.detour_replans = 0
         self.episodes = 0
@@ -306,7 +307,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             return stop
         self.obstacles = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range)
         arrived = self._approach is None and self._at_substitute(pose, inputs.velocity)
-        if arrived and not self._goal_ahead(pose):
+        if self._goal_lost or (arrived and not self._goal_ahead(pose)):
             self._wait_for_goal(t)
             return stop
         approach = arrived or self._approach is not None
@@ -397,6 +398,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.plan_goal = (end.x, end.y)
         self.goal_substituted = target.distance_to(goal) > 1e-9
         self._approach = None
+        self._goal_lost = False
         pts = result.path.points
         if frame != Pose2D():
             c, s = math.cos(frame.yaw), math.sin(frame.yaw)
@@ -608,12 +610,14 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         return abs(math.atan2(math.sin(bearing), math.cos(bearing))) <= math.radians(60.0)
 
     def _wait_for_goal(self, t: float) -> None:
-        """At the nearest free cell of an occupied goal that is no straight leg away: hold still and
-        replan the goal itself every ``plan_retry_s``; each failure counts towards ``max_plan_failures``."""
+        """At the nearest free cell of an occupied goal that is no straight leg away, or short of an
+        occupied goal with no way to a free cell: hold still and replan every ``plan_retry_s`` (the goal
+        itself at a substitute, else with substitution); each failure counts towards ``max_plan_failures``."""
         self.mode = "waiting for the goal"
         self._progress_mark = (self._progress_mark[0], t)
         assert self.pose is not None
-        if t >= self._next_plan_at and not self._plan(self.pose, t, substitute=False) and not self.finished:
+        substitute = self._goal_lost
+        if t >= self._next_plan_at and not self._plan(self.pose, t, substitute=substitute) and not self.finished:
             self.mode = "waiting for the goal"
 
     def _approach_goal(self, inputs: ControlInput) -> VelocityCommand:
@@ -663,8 +667,14 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             replan = not blocked or bool(self.goal_blocked(grid, end))
         else:
             replan = blocked
-        if replan and self._plan(pose, t, counted=False):
+        if not replan:
+            return
+        if self._plan(pose, t, counted=False):
             self.goal_replans += 1
+        elif blocked:
+            # the path ends in something and there is no way to a free cell near it: driving on would
+            # drive into it; hold still and retry as at a substitute (counted, so the mission ends)
+            self._goal_lost = True
 
     def _watch_progress(self, s: float, t: float, pose: Pose2D) -> None:
         """Replan (with the new obstacles in the map) when the robot made no progress for a while."""

@@ -24,6 +24,16 @@ def _feed(slam, messages) -> None:
             slam.add_odometry(m)
 
 
+def _feed_tracking_degraded(slam, messages) -> list[bool]:
+    """Feed ``messages``; returns ``slam.degraded()`` after each scan."""
+    seen = []
+    for m in messages:
+        _feed(slam, [m])
+        if isinstance(m, LaserScan):
+            seen.append(slam.degraded())
+    return seen
+
+
 def _make(cls, **params):
     slam = cls(params, context=RuntimeContext())
     slam.setup()
@@ -59,15 +69,7 @@ def test_tilted_scans_fail_the_tilt_test_and_k_failures_make_the_engine_degraded
     for k in range(20, 38):  # 18 tilted scans > K = 10
         pitch[k] = math.radians(9.0)
     slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
-    degraded_seen = []
-    for m in drive(poses, room_segments(), pitch=pitch):
-        if isinstance(m, LaserScan):
-            slam.add_scan(m)
-            degraded_seen.append(slam.degraded())
-        elif isinstance(m, ImuSample):
-            slam.add_imu(m)
-        else:
-            slam.add_odometry(m)
+    degraded_seen = _feed_tracking_degraded(slam, drive(poses, room_segments(), pitch=pitch))
     m = slam.metrics()
     assert m["tilt_test"] is True
     assert m["tilt_failures"] == 18
@@ -151,15 +153,7 @@ def test_a_degraded_spell_re_anchors_on_level_ground_even_after_a_tilted_keyfram
     poses = _path(n)
     pitch = [math.radians(4.0) if 10 <= k < 20 else math.radians(8.0) if 20 <= k < 30 else 0.0 for k in range(n)]
     slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
-    degraded_seen = []
-    for m in drive(poses, room_segments(), pitch=pitch):
-        if isinstance(m, LaserScan):
-            slam.add_scan(m)
-            degraded_seen.append(slam.degraded())
-        elif isinstance(m, ImuSample):
-            slam.add_imu(m)
-        else:
-            slam.add_odometry(m)
+    degraded_seen = _feed_tracking_degraded(slam, drive(poses, room_segments(), pitch=pitch))
     m = slam.metrics()
     assert m["degraded_spells"] == 1
     assert m["tilt_failures"] == 10  # K failures, then the first level scan re-anchors

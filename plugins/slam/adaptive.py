@@ -46,7 +46,7 @@ class _GraphSlam(Slam):
 
     def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped:
         laser = scan.scan if isinstance(scan, FusedScan) else scan
-        pose = self.engine.add_scan(laser)
+        pose = self.engine.add_scan(laser, scan.source if isinstance(scan, FusedScan) else None)
         stamped = PoseStamped(Header(laser.header.stamp, "map"), to_pose(pose))
         self._poses.append(stamped)
         self._finished = False

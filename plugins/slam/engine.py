@@ -93,6 +93,9 @@ class EngineConfig(PluginConfig):
         "at least this strongly (log-odds) are moving things: not registered, not mapped (null = off)")
     dynamic_radius_m: float = Field(0.15, ge=0, description="neighbourhood that must be free for a dynamic return")
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
+    new_source_beams: int = Field(
+        10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
+        "none of is left out of the registration, and the scan becomes a keyframe")
     submap_keyframes: int = Field(20, ge=1)
     submap_voxel: float = Field(0.05, gt=0)
     icp_iterations: int = Field(25, ge=1)
@@ -155,6 +158,7 @@ class Keyframe:
     attitude: np.ndarray | None
     travelled: float  # odometry / estimate path length at this keyframe
     dynamic: np.ndarray | None = None  # beams that hit moving things (mapped as free space, no hit)
+    sources: frozenset[int] = frozenset()  # scan sources (ScanSource values) with returns in this keyframe
 
 
 @dataclass(slots=True)
@@ -180,6 +184,7 @@ class EngineStats:
     second_hypotheses: int = 0
     degenerate_scans: int = 0
     dynamic_returns: int = 0
+    source_keyframes: int = 0
     loops_degenerate: int = 0
     loops_inconsistent: int = 0
     loop_attempts: int = 0
@@ -279,22 +284,32 @@ class GraphSlamEngine:
 
     # ------------------------------------------------------------------ per scan
 
-    def add_scan(self, scan: LaserScan) -> np.ndarray:
-        """Process one scan; returns its (front-end) robot pose in the map frame."""
+    def add_scan(self, scan: LaserScan, sources: np.ndarray | None = None) -> np.ndarray:
+        """Process one scan; returns its (front-end) robot pose in the map frame.
+
+        ``sources``: per beam, where its return came from (``ScanSource`` values of a fused scan);
+        a source that starts returning (the depth camera's first frames) is registered only once a
+        keyframe holds it (see :meth:`_unmatched_source_beams`).
+        """
         start = time.perf_counter()
         cfg = self.config
         t = float(scan.header.stamp)
         if cfg.floor_filter and self.imu_active:
             scan = self._drop_floor_hits(scan)
+        present = self._sources_present(scan, sources)
         odom = self.odometry_at(t)
         if self._last_pose is None:
             pose = np.zeros(3)
-            self._new_keyframe(scan, self._points(scan), t, pose, odom, None, first=True)
+            self._new_keyframe(scan, self._points(scan), t, pose, odom, None, first=True, sources=present)
             self._finish_scan(t, pose, odom, start)
             return pose
         predicted, prior_info, delta = self._predict(t, odom)
         dynamic = self._dynamic_returns(scan, predicted)
-        pts = self._points(scan if dynamic is None else _without_beams(scan, dynamic))
+        full = self._points(scan if dynamic is None else _without_beams(scan, dynamic))
+        unmatched = self._unmatched_source_beams(sources, present)
+        pts = full
+        if unmatched is not None:
+            pts = self._points(_without_beams(scan, unmatched if dynamic is None else unmatched | dynamic))
         attitude = self.imu.attitude() if self.imu_active else None
         status = "registered"
         pose = predicted
@@ -352,6 +367,9 @@ class GraphSlamEngine:
                 moved = self._odom_travel(kf, odom, offset)
                 make_kf = moved >= cfg.tau_m
             make_kf = make_kf or abs(offset[2]) > math.radians(cfg.keyframe_yaw_deg)
+            if unmatched is not None:
+                make_kf = True
+                self.stats.source_keyframes += 1
         elif status == "failed" and cfg.policy == "fixed" and result is None and pts.shape[0] >= 10:
             make_kf = False
         self._travelled += math.hypot(delta[0], delta[1])
@@ -362,12 +380,37 @@ class GraphSlamEngine:
             self.debug.append({"scan": len(self.scans), "pred": predicted, "pose": pose, "status": status,
                                "inliers": quality, "recovered": self._recovered, "aae": self._last_aae})
         if make_kf:
-            self._new_keyframe(scan, pts, t, pose, odom, result, dynamic=dynamic)
+            self._new_keyframe(scan, full, t, pose, odom, result, dynamic=dynamic, sources=present)
             self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
         else:
             self.scans.append(ScanRecord(t, kf.index, offset, status, quality))
         self._finish_scan(t, pose, odom, start, append=False)
         return pose
+
+    def _sources_present(self, scan: LaserScan, sources: np.ndarray | None) -> frozenset[int]:
+        if sources is None:
+            return frozenset()
+        values, counts = np.unique(sources[scan.valid_mask], return_counts=True)
+        return frozenset(int(v) for v, c in zip(values, counts, strict=True) if c >= self.config.new_source_beams)
+
+    def _unmatched_source_beams(self, sources: np.ndarray | None, present: frozenset[int]) -> np.ndarray | None:
+        """Beams from a source the last keyframe has no returns from, or None.
+
+        The depth camera's first frames arrive after the LIDAR's: its returns (cable trays, brackets,
+        closer than the wall the LIDAR sees) have nothing to match in a LIDAR-only keyframe, and their
+        constant pull under the Huber kernel rotates the registration by a degree or two. That error
+        is then built into every later keyframe. Such a scan is registered without the new source
+        and made a keyframe with all of it.
+        """
+        if sources is None:
+            return None
+        known = self.keyframes[-1].sources
+        if not known:
+            return None
+        new = present - known
+        if not new:
+            return None
+        return np.isin(sources, np.fromiter(new, dtype=sources.dtype))
 
     def _points(self, scan: LaserScan) -> np.ndarray:
         cfg = self.config
@@ -566,13 +609,13 @@ class GraphSlamEngine:
 
     def _new_keyframe(self, scan: LaserScan, pts: np.ndarray, t: float, pose: np.ndarray,
                       odom: np.ndarray | None, result: Any, first: bool = False,
-                      dynamic: np.ndarray | None = None) -> None:
+                      dynamic: np.ndarray | None = None, sources: frozenset[int] = frozenset()) -> None:
         cfg = self.config
         index = self.graph.add_node(pose)
         attitude = self.imu.attitude() if self.imu_active else None
         kf_pts = voxel_filter(pts, cfg.submap_voxel * 0.5)
         kf = Keyframe(index, len(self.scans), t, kf_pts, scan_normals(kf_pts), scan, odom, attitude,
-                      self._travelled, dynamic)
+                      self._travelled, dynamic, sources)
         self.keyframes.append(kf)
         self._update_free_space([kf])
         self.stats.keyframes += 1
@@ -760,6 +803,7 @@ class GraphSlamEngine:
             "degraded_now": self._degraded,
             "recoveries": s.recoveries,
             "degenerate_scans": s.degenerate_scans,
+            "source_keyframes": s.source_keyframes,
             "dynamic_returns": s.dynamic_returns,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,

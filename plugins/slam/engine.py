@@ -81,6 +81,7 @@ class EngineConfig(PluginConfig):
     floor_margin: float = Field(0.8, gt=0, le=1.0)
     use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
     use_odometry: bool = Field(True, description="use wheel odometry for prediction and odometry factors")
+    project_odometry: bool = Field(True, description="project the odometry onto the map plane with the IMU pitch")
     # front end
     min_range: float = Field(0.1, ge=0)
     max_range: float = Field(30.0, gt=0, description="beams beyond this are not registered")
@@ -88,6 +89,11 @@ class EngineConfig(PluginConfig):
     degeneracy_ratio: float = Field(
         0.05, ge=0, lt=1, description="ICP xy information min/max eigenvalue ratio below which the prediction "
         "is kept along the weak axis (0 = off)")
+    axial_ratio: float = Field(
+        0.5, ge=0, le=1, description="with an IMU, below this xy information min/max eigenvalue ratio, corrections "
+        "along the weak axis are limited to axial_step_m + axial_step_frac x the predicted step per scan (0 = off)")
+    axial_step_m: float = Field(0.003, ge=0, description="weak-axis correction allowed per scan (m)")
+    axial_step_frac: float = Field(0.05, ge=0, description="weak-axis correction allowed per metre of predicted motion")
     dynamic_free_logodds: float | None = Field(
         -2.0, description="returns in map cells whose neighbourhood (dynamic_radius_m) the keyframes saw free "
         "at least this strongly (log-odds) are moving things: not registered, not mapped (null = off)")
@@ -185,6 +191,8 @@ class EngineStats:
     degenerate_scans: int = 0
     dynamic_returns: int = 0
     source_keyframes: int = 0
+    axial_limited: int = 0
+    submap_restarts: int = 0
     loops_degenerate: int = 0
     loops_inconsistent: int = 0
     loop_attempts: int = 0
@@ -213,6 +221,7 @@ class GraphSlamEngine:
         self.imu = ImuTracker()
         self._odom_t: list[float] = []
         self._odom_p: list[np.ndarray] = []
+        self._odom_raw: np.ndarray | None = None
         self._last_pose: np.ndarray | None = None
         self._last_stamp: float | None = None
         self._last_odom: np.ndarray | None = None
@@ -247,9 +256,10 @@ class GraphSlamEngine:
         if not self.config.use_odometry:
             return
         t = float(odom.header.stamp)
-        p = np.array([odom.pose.x, odom.pose.y, odom.pose.yaw])
-        if not np.all(np.isfinite(p)) or (self._odom_t and t < self._odom_t[-1]):
+        raw = np.array([odom.pose.x, odom.pose.y, odom.pose.yaw])
+        if not np.all(np.isfinite(raw)) or (self._odom_t and t < self._odom_t[-1]):
             return
+        p = self._horizontal_odometry(raw)
         if self._odom_t and t == self._odom_t[-1]:
             self._odom_p[-1] = p
             return
@@ -257,6 +267,22 @@ class GraphSlamEngine:
         self._odom_p.append(p)
         if len(self._odom_t) > 20000:
             del self._odom_t[:10000], self._odom_p[:10000]
+
+    def _horizontal_odometry(self, raw: np.ndarray) -> np.ndarray:
+        """The wheel odometry projected onto the map plane with the IMU's pitch.
+
+        The tracks measure the distance along the floor; on a ramp of pitch p the map plane sees
+        cos(p) of it (1 % at 8 deg, 2.2 % at 12 deg: what the odometry alone overstates a trench
+        with slopes by). Without an IMU the odometry is used as it is.
+        """
+        last, self._odom_raw = self._odom_raw, raw
+        if last is None or not self._odom_p:
+            return raw
+        d = between(last, raw)
+        if self.imu_active and self.config.project_odometry:
+            r = self.imu.attitude()
+            d[:2] *= math.hypot(r[0, 0], r[1, 0])  # horizontal share of the body's forward axis
+        return compose(self._odom_p[-1], d)
 
     def odometry_at(self, t: float) -> np.ndarray | None:
         """Odometry pose interpolated at ``t`` (held at the ends within 0.2 s), or None."""
@@ -342,6 +368,8 @@ class GraphSlamEngine:
                 pose = result.pose
                 if cfg.degeneracy_ratio > 0:
                     pose, result = self._keep_prediction_along_weak_axis(result, predicted)
+                if cfg.axial_ratio > 0 and attitude is not None:
+                    pose, result = self._limit_weak_axis_correction(result, predicted, math.hypot(delta[0], delta[1]))
         if status in ("tilted", "failed"):
             if status == "failed":
                 self.stats.registration_failures += 1
@@ -370,8 +398,12 @@ class GraphSlamEngine:
             if unmatched is not None:
                 make_kf = True
                 self.stats.source_keyframes += 1
-        elif status == "failed" and cfg.policy == "fixed" and result is None and pts.shape[0] >= 10:
-            make_kf = False
+        restart = status == "failed" and self._degraded and result is not None
+        if restart:
+            # a level scan that does not match: the robot drove out of the submap during the spell
+            # (a long ramp); a new keyframe at the prediction starts a submap there
+            make_kf = True
+            self.stats.submap_restarts += 1
         self._travelled += math.hypot(delta[0], delta[1])
         if status != "registered":
             self._unregistered_travel += math.hypot(delta[0], delta[1])
@@ -380,7 +412,8 @@ class GraphSlamEngine:
             self.debug.append({"scan": len(self.scans), "pred": predicted, "pose": pose, "status": status,
                                "inliers": quality, "recovered": self._recovered, "aae": self._last_aae})
         if make_kf:
-            self._new_keyframe(scan, full, t, pose, odom, result, dynamic=dynamic, sources=present)
+            self._new_keyframe(scan, full, t, pose, odom, None if restart else result, dynamic=dynamic,
+                               sources=present)
             self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
         else:
             self.scans.append(ScanRecord(t, kf.index, offset, status, quality))
@@ -492,6 +525,37 @@ class GraphSlamEngine:
         pose[:2] -= e * float(e @ (result.pose[:2] - predicted[:2]))
         keep = np.eye(3)
         keep[:2, :2] -= np.outer(e, e)  # P info P stays positive semi-definite
+        return pose, replace(result, pose=pose, information=keep @ info @ keep)
+
+    def _limit_weak_axis_correction(self, result: Any, predicted: np.ndarray, step: float) -> tuple[np.ndarray, Any]:
+        """Along a trench's weak axis, trust the wheels over a sudden pull of the scan.
+
+        What the scan says along the trench axis comes from a few surfaces across it: an end wall,
+        an obstacle, or where the scan plane meets a ramp or a bump. The last kind moves with the
+        robot's pitch, and registering it stops the pose while the robot drives on (the map
+        shortens). A real surface corrects the odometry's drift, a few per cent of the distance
+        driven, so per scan the correction along the weak axis is limited to ``axial_step_m`` +
+        ``axial_step_frac`` x the predicted step; beyond that the pose keeps the limit and the
+        registration factor loses its information along that axis. Only with an IMU: the limit
+        trusts a prediction whose heading is the gyro's and whose step is projected onto the map
+        plane; without one (the CARMEN logs) the engine cannot tell that the plane pitches either.
+        Measured on the rough bag, limiting only while the attitude differs from the keyframe's
+        was worse (ATE 0.16 m against 0.11 m): the plane also pitches against a level keyframe.
+        """
+        info = result.information
+        eigval, eigvec = np.linalg.eigh(info[:2, :2])
+        if eigval[1] <= 0 or eigval[0] >= self.config.axial_ratio * eigval[1]:
+            return result.pose, result
+        e = eigvec[:, 0]
+        along = float(e @ (result.pose[:2] - predicted[:2]))
+        limit = self.config.axial_step_m + self.config.axial_step_frac * step
+        if abs(along) <= limit:
+            return result.pose, result
+        self.stats.axial_limited += 1
+        pose = result.pose.copy()
+        pose[:2] -= e * (along - math.copysign(limit, along))
+        keep = np.eye(3)
+        keep[:2, :2] -= np.outer(e, e)
         return pose, replace(result, pose=pose, information=keep @ info @ keep)
 
     def _recover(self, pts: np.ndarray, predicted: np.ndarray, prior_info: np.ndarray, first: Any) -> Any:
@@ -804,6 +868,8 @@ class GraphSlamEngine:
             "recoveries": s.recoveries,
             "degenerate_scans": s.degenerate_scans,
             "source_keyframes": s.source_keyframes,
+            "axial_limited": s.axial_limited,
+            "submap_restarts": s.submap_restarts,
             "dynamic_returns": s.dynamic_returns,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,

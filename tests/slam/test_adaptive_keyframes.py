@@ -171,7 +171,7 @@ def test_along_a_featureless_corridor_the_pose_follows_odometry_not_a_robot_fixe
             m.ranges[ahead] = (4.0 / np.cos(m.angles[ahead])).astype(np.float32)
     ends = {}
     for ratio in (0.05, 0.0):
-        slam = _make(AdaptiveSlam, loop_closure=False, degeneracy_ratio=ratio)
+        slam = _make(AdaptiveSlam, loop_closure=False, degeneracy_ratio=ratio, axial_ratio=0.0)  # the weak-axis limit off too
         _feed(slam, msgs)
         ends[ratio] = (slam.trajectory()[-1].pose.x, slam.metrics()["degenerate_scans"])
     travelled = poses[-1].x - poses[0].x
@@ -201,7 +201,7 @@ def test_a_person_walking_down_the_trench_does_not_drag_the_pose() -> None:
     travelled = poses[-1].x - poses[0].x
     ends = {}
     for logodds in (-2.0, None):
-        slam = _make(AdaptiveSlam, loop_closure=False, dynamic_free_logodds=logodds)
+        slam = _make(AdaptiveSlam, loop_closure=False, dynamic_free_logodds=logodds, axial_ratio=0.0)
         _feed(slam, msgs)
         ends[logodds] = (slam.trajectory()[-1].pose.x, slam.metrics()["dynamic_returns"])
     x, dynamic = ends[-2.0]

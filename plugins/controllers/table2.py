@@ -17,7 +17,8 @@ puts the robot and that map out of register). The figures are the ground-truth o
 ``nav-monitor`` observer.
 
 Outputs: ``results.csv`` (one row per run), ``table2.md`` (means per channel and policy beside the
-paper's figures, and the overall reductions beside its 17.8 % and 6.5 %), ``cases/`` (worlds and maps).
+paper's figures, and the overall reductions beside its 17.8 % and 6.5 %), ``sweep/`` (the harness's
+sweep: manifest, results, report, and each run's world, map and run folder in ``artifacts/<run_id>/``).
 """
 
 from __future__ import annotations
@@ -27,9 +28,8 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -198,35 +198,6 @@ def run_case(case: Case, out: Path) -> dict[str, Any]:
     return row
 
 
-def _run_case_star(args: tuple[Case, Path]) -> dict[str, Any]:
-    return run_case(*args)
-
-
-def run_cases(
-    cases: Sequence[Case], out: Path, *, workers: int | None = None, on_row: Callable[[dict[str, Any]], None] | None = None
-) -> list[dict[str, Any]]:
-    """Run the cases on a process pool (``workers`` default: the machine's cores)."""
-    out.mkdir(parents=True, exist_ok=True)
-    for case in cases:  # worlds and maps once, before the pool (two runs of a pair share them)
-        prepare_case(case, out / "cases" / f"{case.channel_m}m-p{case.pair}")
-    workers = workers or os.cpu_count() or 1
-    rows: list[dict[str, Any]] = []
-    if workers == 1:
-        for case in cases:
-            rows.append(run_case(case, out))
-            if on_row:
-                on_row(rows[-1])
-        return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_run_case_star, (case, out)) for case in cases]
-        for future in as_completed(futures):
-            rows.append(future.result())
-            if on_row:
-                on_row(rows[-1])
-    rows.sort(key=lambda r: (r["channel_m"], r["pair"], r["repeat"], FUSIONS.index(r["fusion"])))
-    return rows
-
-
 # --------------------------------------------------------------------------- tables
 
 
@@ -338,28 +309,6 @@ def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: st
     if machine:
         lines += ["", f"Machine: {machine}."]
     return "\n".join(lines) + "\n"
-
-
-def run_table2(
-    out: Path,
-    *,
-    pairs: int = 5,
-    repeats: int = 5,
-    channels: Sequence[int] = CHANNELS,
-    workers: int | None = None,
-    seed: int = 0,
-    profile: str = "bench-nav",
-    overrides: Sequence[str] = (),
-    on_row: Callable[[dict[str, Any]], None] | None = None,
-) -> tuple[list[dict[str, Any]], str]:
-    cases = make_cases(pairs=pairs, repeats=repeats, channels=channels, seed=seed, profile=profile, overrides=overrides)
-    rows = run_cases(cases, out, workers=workers, on_row=on_row)
-    write_csv(rows, out / "results.csv")
-    table = aggregate(rows)
-    text = format_table(table, pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores")
-    (out / "table2.md").write_text(text)
-    (out / "table2.json").write_text(json.dumps({"cases": [asdict(c) for c in cases], "table": table}, indent=2, default=str))
-    return rows, text
 
 
 def run_table2_suite(

@@ -61,6 +61,24 @@ def run_suite(
     return outcome, report_dir
 
 
+def echo_outcome(outcome: SweepOutcome, report_dir: Path | None, *, show_out_dir: bool = False) -> None:
+    """A sweep's outcome on stderr, as ``trenchbot eval run`` and the shortcut commands print it.
+
+    One line with the runs planned, already done, finished and failed, the wall time and the engine
+    (with ``show_out_dir``, also the sweep folder); then the report's path when ``report_dir`` is
+    given, and how to resume when the sweep was interrupted.
+    """
+    where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
+             else "(nothing to run)")
+    typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
+               f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}"
+               + (f"; sweep in {outcome.out_dir}" if show_out_dir else ""), err=True)
+    if report_dir is not None:
+        typer.echo(f"report: {report_dir / 'summary.md'}", err=True)
+    if outcome.interrupted:
+        typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)
+
+
 def register_commands(app: typer.Typer) -> None:
     from trenchbot.core.cli import subgroup
 
@@ -105,14 +123,8 @@ def register_commands(app: typer.Typer) -> None:
         outcome, report_dir = run_suite(spec, out=out, workers=workers, engine=engine, address=address,
                                         overrides=list(overrides or []), log_every=log_every, quiet=quiet,
                                         retry_failed=retry_failed, report=not no_report)
-        where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
-                 else "(nothing to run)")
-        typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
-                   f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}", err=True)
-        if report_dir is not None:
-            typer.echo(f"report: {report_dir / 'summary.md'}", err=True)
+        echo_outcome(outcome, report_dir)
         if outcome.interrupted:
-            typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)
             raise typer.Exit(130)
         if outcome.failed:
             raise typer.Exit(1)

@@ -187,7 +187,7 @@ def register_commands(app: typer.Typer) -> None:
         status 1 when an optimal planner (astar, dijkstra) misses the optimum, a query is not
         solved, a path is illegal or a run failed; 130 when interrupted (run it again to resume).
         """
-        from trenchbot.evaluation.cli import run_suite
+        from trenchbot.evaluation.cli import echo_outcome, run_suite
         from trenchbot.evaluation.store import ResultStore
 
         names = list(planners or ["astar", "dijkstra"])
@@ -196,7 +196,7 @@ def register_commands(app: typer.Typer) -> None:
             make_planner(name, params, seed)
         overrides = movingai_overrides(data=data, planners=names, params=params, sample=sample, seed=seed)
         outcome, report_dir = run_suite(MOVINGAI_SUITE, out=out, workers=workers, overrides=overrides, quiet=quiet)
-        _echo_outcome(outcome, report_dir)
+        echo_outcome(outcome, report_dir, show_out_dir=True)
         store = ResultStore(out)
         rows = []
         bad = outcome.failed > 0
@@ -249,11 +249,12 @@ def register_commands(app: typer.Typer) -> None:
         Prints the table and writes it to OUT/table1.md (ours beside the paper's) and OUT/table1.json;
         the harness's report is in OUT/report. Exit status 1 when a run failed, 130 when interrupted.
         """
+        from trenchbot.evaluation.cli import echo_outcome
         from trenchbot.plugins.planners.table1 import format_table, run_table1_suite
 
         outcome, table = run_table1_suite(out, seeds=seeds, repeats=repeats, scene_seed=seed, source=scenes,
                                           workers=workers, quiet=quiet, png=png)
-        _echo_outcome(outcome, None if table is None else out / "report")
+        echo_outcome(outcome, None if table is None else out / "report", show_out_dir=True)
         if table is None:
             raise typer.Exit(130)
         typer.echo(format_table(table))
@@ -316,15 +317,3 @@ def _movingai_line(row: dict[str, Any]) -> str:
             f"max rel err {num('max_rel_error', '.1e')}  illegal {row['illegal']}  cuts {row['corner_cuts']}  "
             f"ratio {num('length_ratio_mean', '.4f')}/{num('length_ratio_max', '.4f')}  fallbacks {row['fallbacks']}  "
             f"median {num('median_ms', '.3f')} ms" + ("  FAIL" if row["fail"] else ""))
-
-
-def _echo_outcome(outcome: Any, report_dir: Path | None) -> None:
-    """The harness's summary line (stderr), as ``trenchbot eval run`` prints it."""
-    where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
-             else "(nothing to run)")
-    typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
-               f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}; sweep in {outcome.out_dir}", err=True)
-    if report_dir is not None:
-        typer.echo(f"report: {report_dir / 'summary.md'}", err=True)
-    if outcome.interrupted:
-        typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)

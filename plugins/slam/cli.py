@@ -372,12 +372,10 @@ def register_commands(app: typer.Typer) -> None:
         """
         outcome, rows, used_bag = run_fig13_suite(out, bag=bag, fine=fine, baselines=baselines, duration=duration,
                                                   seed=seed, workers=workers, quiet=quiet)
-        where = (f"on {outcome.engine['engine']} (capacity {outcome.engine.get('capacity')})" if outcome.engine
-                 else "(nothing to run)")
-        typer.echo(f"{outcome.planned} runs planned: {outcome.skipped} already done, {outcome.succeeded} finished, "
-                   f"{outcome.failed} failed, wall time {outcome.wall_s:.1f} s {where}", err=True)
+        from trenchbot.evaluation.cli import echo_outcome
+
+        echo_outcome(outcome, None)  # rows is None exactly when the sweep was interrupted
         if rows is None:
-            typer.echo(f"interrupted: {outcome.remaining} runs left; run the same command again to resume", err=True)
             raise typer.Exit(130)
         if not quiet:
             table = Table(title=f"Figure 13 sweep on {used_bag}")

@@ -12,7 +12,13 @@ Per scan (paper section 3.3, Figure 7; ../shared/docs/paper-notes.md):
    ``submap_keyframes`` keyframes), with the prediction as a Gaussian prior. A match with too few
    inliers also counts as a failure.
 4. **K consecutive failures** -> the engine is *degraded*: it carries the pose on IMU + wheel
-   odometry, counts the spell, and re-anchors on the next scan that passes both tests.
+   odometry, counts the spell, and re-anchors on the next scan that passes both tests, the tilt
+   test then against gravity, or (``reanchor="steady"``) on one whose attitude has stopped
+   changing (the robot settled on a long ramp).
+
+With an IMU, along the trench's weak axis: the odometry is projected onto the map plane with the
+pitch and scaled by an online slip estimate, and registration corrections are limited per scan
+(a scan plane meeting a ramp moves with the robot's pitch and pulls the pose back).
 5. **Keyframe**: ATE_trans = |translation of P0^-1 P_L| > tau (adaptive), or every ``tau`` metres
    of odometry (fixed policy, no tilt test). A rotation larger than ``keyframe_yaw_deg`` also
    makes a keyframe (rotation in place shows new structure).
@@ -73,6 +79,11 @@ class EngineConfig(PluginConfig):
     k_failures: int = Field(10, ge=1, description="consecutive failures before the degraded state")
     aae_reference: Literal["keyframe", "level"] = Field(
         "keyframe", description="tilt relative to the keyframe's attitude (paper) or to level (gravity)")
+    reanchor: Literal["level", "steady"] = Field(
+        "steady", description="a degraded engine re-anchors on the next level scan, or also on one whose attitude has "
+        "been steady (steady_deg over steady_scans: the robot settled on a slope)")
+    steady_scans: int = Field(5, ge=1)
+    steady_deg: float = Field(0.5, gt=0)
     aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
     keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
     floor_filter: bool = Field(True, description="drop returns where the IMU-tilted scan plane meets the floor")
@@ -82,6 +93,16 @@ class EngineConfig(PluginConfig):
     use_imu: bool = Field(True, description="use IMU heading for prediction and IMU factors")
     use_odometry: bool = Field(True, description="use wheel odometry for prediction and odometry factors")
     project_odometry: bool = Field(True, description="project the odometry onto the map plane with the IMU pitch")
+    odometry_scale: bool = Field(
+        True, description="with an IMU, estimate the odometry's scale (track slip) from registrations that pin the "
+        "position along the motion, and apply it to the odometry")
+    scale_anchor_info: float = Field(
+        2.0e4, gt=0, description="a registered scan whose information along the motion (1/m^2) is at least this "
+        "(and whose correction was not limited) anchors a scale sample")
+    scale_baseline_m: float = Field(1.0, gt=0, description="odometry travel between the two anchors of a sample (m)")
+    scale_samples: int = Field(15, ge=1, description="the scale is the median of the last this many samples")
+    scale_min_samples: int = Field(3, ge=1, description="samples before the scale is applied")
+    scale_limits: tuple[float, float] = Field((0.85, 1.15), description="the scale is clipped to this range")
     # front end
     min_range: float = Field(0.1, ge=0)
     max_range: float = Field(30.0, gt=0, description="beams beyond this are not registered")
@@ -222,6 +243,10 @@ class GraphSlamEngine:
         self._odom_t: list[float] = []
         self._odom_p: list[np.ndarray] = []
         self._odom_raw: np.ndarray | None = None
+        self._odom_u: list[np.ndarray] = []  # the same odometry, projected but not scaled (scale samples)
+        self._odom_scale = 1.0
+        self._scale_samples: list[float] = []
+        self._scale_anchor: tuple[np.ndarray, np.ndarray] | None = None  # (pose, unscaled odometry)
         self._last_pose: np.ndarray | None = None
         self._last_stamp: float | None = None
         self._last_odom: np.ndarray | None = None
@@ -240,6 +265,8 @@ class GraphSlamEngine:
         self.loop_log: list[tuple[Any, ...]] = []
         self.debug: list[dict[str, Any]] | None = None
         self._recovered = False
+        self._limited = False
+        self._recent_attitudes: list[np.ndarray] = []
         self._last_aae = float("nan")
 
     # ------------------------------------------------------------------ inputs
@@ -259,17 +286,19 @@ class GraphSlamEngine:
         raw = np.array([odom.pose.x, odom.pose.y, odom.pose.yaw])
         if not np.all(np.isfinite(raw)) or (self._odom_t and t < self._odom_t[-1]):
             return
-        p = self._horizontal_odometry(raw)
+        p, u = self._horizontal_odometry(raw)
         if self._odom_t and t == self._odom_t[-1]:
-            self._odom_p[-1] = p
+            self._odom_p[-1], self._odom_u[-1] = p, u
             return
         self._odom_t.append(t)
         self._odom_p.append(p)
+        self._odom_u.append(u)
         if len(self._odom_t) > 20000:
-            del self._odom_t[:10000], self._odom_p[:10000]
+            del self._odom_t[:10000], self._odom_p[:10000], self._odom_u[:10000]
 
-    def _horizontal_odometry(self, raw: np.ndarray) -> np.ndarray:
-        """The wheel odometry projected onto the map plane with the IMU's pitch.
+    def _horizontal_odometry(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The wheel odometry projected onto the map plane with the IMU's pitch, then scaled by the
+        slip estimate (see :meth:`_sample_odometry_scale`); and the same without the scale.
 
         The tracks measure the distance along the floor; on a ramp of pitch p the map plane sees
         cos(p) of it (1 % at 8 deg, 2.2 % at 12 deg: what the odometry alone overstates a trench
@@ -277,26 +306,29 @@ class GraphSlamEngine:
         """
         last, self._odom_raw = self._odom_raw, raw
         if last is None or not self._odom_p:
-            return raw
+            return raw, raw
         d = between(last, raw)
         if self.imu_active and self.config.project_odometry:
             r = self.imu.attitude()
             d[:2] *= math.hypot(r[0, 0], r[1, 0])  # horizontal share of the body's forward axis
-        return compose(self._odom_p[-1], d)
+        unscaled = compose(self._odom_u[-1], d)
+        d[:2] *= self._odom_scale
+        return compose(self._odom_p[-1], d), unscaled
 
-    def odometry_at(self, t: float) -> np.ndarray | None:
+    def odometry_at(self, t: float, *, unscaled: bool = False) -> np.ndarray | None:
         """Odometry pose interpolated at ``t`` (held at the ends within 0.2 s), or None."""
         ts = self._odom_t
+        track = self._odom_u if unscaled else self._odom_p
         if not ts or t < ts[0] - 0.2 or t > ts[-1] + 0.2:
             return None
         k = int(np.searchsorted(ts, t))
         if k <= 0:
-            return self._odom_p[0].copy()
+            return track[0].copy()
         if k >= len(ts):
-            return self._odom_p[-1].copy()
+            return track[-1].copy()
         t0, t1 = ts[k - 1], ts[k]
         a = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-        p0, p1 = self._odom_p[k - 1], self._odom_p[k]
+        p0, p1 = track[k - 1], track[k]
         d = between(p0, p1)
         return compose(p0, d * a)
 
@@ -368,8 +400,11 @@ class GraphSlamEngine:
                 pose = result.pose
                 if cfg.degeneracy_ratio > 0:
                     pose, result = self._keep_prediction_along_weak_axis(result, predicted)
+                self._limited = False
                 if cfg.axial_ratio > 0 and attitude is not None:
                     pose, result = self._limit_weak_axis_correction(result, predicted, math.hypot(delta[0], delta[1]))
+                if cfg.odometry_scale and attitude is not None and odom is not None and not self._limited:
+                    self._sample_odometry_scale(t, pose, result.information)
         if status in ("tilted", "failed"):
             if status == "failed":
                 self.stats.registration_failures += 1
@@ -527,6 +562,38 @@ class GraphSlamEngine:
         keep[:2, :2] -= np.outer(e, e)  # P info P stays positive semi-definite
         return pose, replace(result, pose=pose, information=keep @ info @ keep)
 
+    def _sample_odometry_scale(self, t: float, pose: np.ndarray, information: np.ndarray) -> None:
+        """Estimate the odometry's scale from scans that pin the position along the motion.
+
+        Tracks slip: on a hard floor the ground moves ~2 % less than the tracks, on sand more. Where
+        a registration constrains the position along the direction of motion (an end wall, an
+        obstacle, a bracket in range) and was not limited, the scan anchors a sample: the
+        registered displacement from the previous anchor over the unscaled odometry's, once that
+        is ``scale_baseline_m`` long. The median of the last ``scale_samples`` then scales the
+        odometry (prediction and pose-graph factors alike), which carries the pose where the trench
+        shows nothing along its axis.
+        """
+        cfg = self.config
+        u = np.array([math.cos(pose[2]), math.sin(pose[2])])
+        if float(u @ information[:2, :2] @ u) < cfg.scale_anchor_info:
+            return
+        odom = self.odometry_at(t, unscaled=True)
+        if odom is None:
+            return
+        if self._scale_anchor is None:
+            self._scale_anchor = (pose.copy(), odom)
+            return
+        pose0, odom0 = self._scale_anchor
+        moved = float(np.hypot(*(odom[:2] - odom0[:2])))
+        if moved < cfg.scale_baseline_m:
+            return
+        self._scale_anchor = (pose.copy(), odom)
+        self._scale_samples.append(float(np.hypot(*(pose[:2] - pose0[:2]))) / moved)
+        del self._scale_samples[:-cfg.scale_samples]
+        if len(self._scale_samples) >= cfg.scale_min_samples:
+            lo, hi = cfg.scale_limits
+            self._odom_scale = float(np.clip(np.median(self._scale_samples), lo, hi))
+
     def _limit_weak_axis_correction(self, result: Any, predicted: np.ndarray, step: float) -> tuple[np.ndarray, Any]:
         """Along a trench's weak axis, trust the wheels over a sudden pull of the scan.
 
@@ -551,6 +618,7 @@ class GraphSlamEngine:
         limit = self.config.axial_step_m + self.config.axial_step_frac * step
         if abs(along) <= limit:
             return result.pose, result
+        self._limited = True
         self.stats.axial_limited += 1
         pose = result.pose.copy()
         pose[:2] -= e * (along - math.copysign(limit, along))
@@ -606,7 +674,11 @@ class GraphSlamEngine:
                 self._tilt_warned = True
                 self.stats.notes.append("no IMU in the data: the tilt (AAE) test is skipped")
             return False
+        self._recent_attitudes.append(attitude)
+        del self._recent_attitudes[:-(cfg.steady_scans + 1)]
         ref = self.keyframes[-1].attitude
+        if self._degraded and cfg.reanchor == "steady" and self._attitude_steady():
+            return False  # settled on a slope: the scan plane stays put again, re-anchor here
         if cfg.aae_reference == "level" or self._degraded:
             # degraded: re-anchor on the next level scan; the keyframe's attitude may be the tilt
             # that started the spell, and on level ground every scan would fail against it
@@ -616,6 +688,14 @@ class GraphSlamEngine:
         aae = tilt_angle(ref, attitude) if cfg.aae_mode == "tilt" else rotation_angle(ref, attitude)
         self._last_aae = aae
         return aae >= math.radians(cfg.theta_deg)
+
+    def _attitude_steady(self) -> bool:
+        """The attitude changed less than ``steady_deg`` over the last ``steady_scans`` scans."""
+        recent = self._recent_attitudes
+        if len(recent) <= self.config.steady_scans:
+            return False
+        limit = math.radians(self.config.steady_deg)
+        return all(tilt_angle(recent[0], a) < limit for a in recent[1:])
 
     def _constant_velocity(self, t: float) -> np.ndarray | None:
         if self._last_pose is None or self._last_stamp is None:
@@ -870,6 +950,8 @@ class GraphSlamEngine:
             "source_keyframes": s.source_keyframes,
             "axial_limited": s.axial_limited,
             "submap_restarts": s.submap_restarts,
+            "odometry_scale": self._odom_scale,
+            "odometry_scale_samples": len(self._scale_samples),
             "dynamic_returns": s.dynamic_returns,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,

@@ -68,7 +68,7 @@ def test_tilted_scans_fail_the_tilt_test_and_k_failures_make_the_engine_degraded
     pitch = [0.0] * n
     for k in range(20, 38):  # 18 tilted scans > K = 10
         pitch[k] = math.radians(9.0)
-    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10, reanchor="level")
     degraded_seen = _feed_tracking_degraded(slam, drive(poses, room_segments(), pitch=pitch))
     m = slam.metrics()
     assert m["tilt_test"] is True
@@ -152,7 +152,7 @@ def test_a_degraded_spell_re_anchors_on_level_ground_even_after_a_tilted_keyfram
     n = 80
     poses = _path(n)
     pitch = [math.radians(4.0) if 10 <= k < 20 else math.radians(8.0) if 20 <= k < 30 else 0.0 for k in range(n)]
-    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10, reanchor="level")
     degraded_seen = _feed_tracking_degraded(slam, drive(poses, room_segments(), pitch=pitch))
     m = slam.metrics()
     assert m["degraded_spells"] == 1

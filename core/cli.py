@@ -176,7 +176,17 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         out_dir = out or Path("runs") / f"{prof.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         runtime = Runtime(prof, registry=reg(), output_dir=out_dir)
         # SIGTERM (a service manager, `kill`) ends the run like Ctrl-C: motors first, then everything.
+        # Ctrl-C only sets a flag that the loop reads after the current tick (an exception raised at
+        # any bytecode could land inside a lock of the observer thread's queue); a second Ctrl-C
+        # raises KeyboardInterrupt at once, for a loop that is stuck.
+
+        def on_sigint(_signum: int, _frame: Any) -> None:
+            if runtime.stop_requested:
+                raise KeyboardInterrupt
+            runtime.request_stop(interrupted=True)
+
         previous = signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
+        previous_int = signal.signal(signal.SIGINT, on_sigint)
         show_bar = not quiet and sys.stderr.isatty()
         with Progress(
             TextColumn("[bold]{task.description}"),
@@ -195,6 +205,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
                 summary = runtime.run(progress=progress)
             finally:
                 signal.signal(signal.SIGTERM, previous)
+                signal.signal(signal.SIGINT, previous_int)
         _print_summary(summary.as_dict(), out_dir)
         if summary.status == "error":
             raise typer.Exit(1)

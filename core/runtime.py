@@ -126,7 +126,10 @@ class ObserverBus:
 
     def close(self) -> None:
         if self._thread is not None:
-            self._queue.put(None)
+            try:
+                self._queue.put(None, timeout=1.0)
+            except queue.Full:  # a stuck observer: the daemon thread is left behind, the run still ends
+                self.errors.append("observer thread did not drain its queue; left behind")
             self._thread.join(timeout=5.0)
             self._thread = None
 
@@ -166,6 +169,7 @@ class Runtime:
         self._counts: Counter[str] = Counter()
         self._bus: ObserverBus | None = None
         self._stop_requested = False
+        self._interrupted = False
         self._slam_scan_source: str | None = None  # perception stage whose scans SLAM uses; None = devices
         self.info: RunInfo | None = None
 
@@ -267,9 +271,17 @@ class Runtime:
             except Exception as exc:
                 self.summary.shutdown_errors.append(f"closing {iid!r}: {type(exc).__name__}: {exc}")
 
-    def request_stop(self) -> None:
-        """Ask the loop to end after the current tick (thread-safe)."""
+    def request_stop(self, *, interrupted: bool = False) -> None:
+        """Ask the loop to end after the current tick (thread-safe; safe in a signal handler).
+
+        ``interrupted``: the operator stopped the run (Ctrl-C); its status is then "interrupted".
+        """
+        self._interrupted = self._interrupted or interrupted
         self._stop_requested = True
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_requested
 
     # ------------------------------------------------------------------ run
 
@@ -302,6 +314,9 @@ class Runtime:
             self.summary.status = "running"
             self._loop(duration, progress)
             self.summary.status = "stopped" if self._stop_requested else "completed"
+            if self._interrupted:
+                self.summary.status = "interrupted"
+                self.summary.error = "interrupted (Ctrl-C)"
             if self.context.stop_reason is not None:
                 self.summary.extra["stop_reason"] = self.context.stop_reason
         except KeyboardInterrupt:

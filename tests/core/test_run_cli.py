@@ -69,10 +69,20 @@ def _start_wall_run(tmp_path):
     return proc, out
 
 
+def _wait(proc, timeout=30):
+    """communicate(), but a run that does not end is killed (it must not outlive its test) and failed."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"the run did not end within {timeout} s of the signal; stderr:\n{err[-2000:]}") from None
+
+
 def test_ctrl_c_stops_cleanly_and_reports_interrupted(tmp_path):
     proc, out = _start_wall_run(tmp_path)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    _, err = _wait(proc)
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
@@ -83,7 +93,7 @@ def test_ctrl_c_stops_cleanly_and_reports_interrupted(tmp_path):
 def test_sigterm_stops_cleanly(tmp_path):
     proc, out = _start_wall_run(tmp_path)
     proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=30)
+    _wait(proc)
     assert proc.returncode == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "stopped"

@@ -180,8 +180,12 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         # any bytecode could land inside a lock of the observer thread's queue); a second Ctrl-C
         # raises KeyboardInterrupt at once, for a loop that is stuck.
 
+        presses = 0
+
         def on_sigint(_signum: int, _frame: Any) -> None:
-            if runtime.stop_requested:
+            nonlocal presses
+            presses += 1
+            if presses > 1:
                 raise KeyboardInterrupt
             runtime.request_stop(interrupted=True)
 

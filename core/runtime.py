@@ -130,7 +130,8 @@ class ObserverBus:
                 self._queue.put(None, timeout=1.0)
             except queue.Full:  # a stuck observer: the daemon thread is left behind, the run still ends
                 self.errors.append("observer thread did not drain its queue; left behind")
-            self._thread.join(timeout=5.0)
+            else:
+                self._thread.join(timeout=5.0)
             self._thread = None
 
 

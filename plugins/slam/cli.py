@@ -374,8 +374,8 @@ def register_commands(app: typer.Typer) -> None:
                                                   seed=seed, workers=workers, quiet=quiet)
         from trenchbot.evaluation.cli import echo_outcome
 
-        echo_outcome(outcome, None)  # rows is None exactly when the sweep was interrupted
-        if rows is None:
+        echo_outcome(outcome, None)
+        if rows is None:  # interrupted (echo_outcome said how to resume)
             raise typer.Exit(130)
         if not quiet:
             table = Table(title=f"Figure 13 sweep on {used_bag}")

@@ -15,10 +15,6 @@ Per scan (paper section 3.3, Figure 7; ../shared/docs/paper-notes.md):
    odometry, counts the spell, and re-anchors on the next scan that passes both tests, the tilt
    test then against gravity, or (``reanchor="steady"``) on one whose attitude has stopped
    changing (the robot settled on a long ramp).
-
-With an IMU, along the trench's weak axis: the odometry is projected onto the map plane with the
-pitch and scaled by an online slip estimate, and registration corrections are limited per scan
-(a scan plane meeting a ramp moves with the robot's pitch and pulls the pose back).
 5. **Keyframe**: ATE_trans = |translation of P0^-1 P_L| > tau (adaptive), or every ``tau`` metres
    of odometry (fixed policy, no tilt test). A rotation larger than ``keyframe_yaw_deg`` also
    makes a keyframe (rotation in place shows new structure).
@@ -27,6 +23,10 @@ pitch and scaled by an online slip estimate, and registration corrections are li
    (correlative search + ICP against the submap around an older keyframe, Cauchy kernel).
    After optimisation the submap and the map are rebuilt from the optimised keyframes, and every
    scan's pose is its keyframe's optimised pose composed with its registered offset.
+
+With an IMU, along the trench's weak axis: the odometry is projected onto the map plane with the
+pitch and scaled by an online slip estimate, and registration corrections are limited per scan
+(a scan plane meeting a ramp moves with the robot's pitch and pulls the pose back).
 """
 
 from __future__ import annotations
@@ -82,8 +82,11 @@ class EngineConfig(PluginConfig):
     reanchor: Literal["level", "steady"] = Field(
         "steady", description="a degraded engine re-anchors on the next level scan, or also on one whose attitude has "
         "been steady (steady_deg over steady_scans: the robot settled on a slope)")
-    steady_scans: int = Field(5, ge=1)
-    steady_deg: float = Field(0.5, gt=0)
+    steady_scans: int = Field(5, ge=1, description="scans over which the attitude must be steady (reanchor: steady)")
+    steady_deg: float = Field(0.5, gt=0, description="largest tilt change over steady_scans that counts as steady (deg)")
+    restart_travel_m: float = Field(
+        1.0, ge=0, description="a degraded engine whose level scans do not match starts a new keyframe at the "
+        "prediction once it has driven this far without a registration (m)")
     aae_mode: Literal["tilt", "full"] = Field("tilt", description="AAE from roll+pitch only, or the full 3D rotation")
     keyframe_yaw_deg: float = Field(15.0, gt=0, description="a rotation this large also makes a keyframe")
     floor_filter: bool = Field(True, description="drop returns where the IMU-tilted scan plane meets the floor")
@@ -122,7 +125,7 @@ class EngineConfig(PluginConfig):
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
     new_source_beams: int = Field(
         10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
-        "none of is left out of the registration, and the scan becomes a keyframe")
+        "none of is left out of the registration, and the scan, if it registers, becomes a keyframe")
     submap_keyframes: int = Field(20, ge=1)
     submap_voxel: float = Field(0.05, gt=0)
     icp_iterations: int = Field(25, ge=1)
@@ -267,6 +270,7 @@ class GraphSlamEngine:
         self._recovered = False
         self._limited = False
         self._recent_attitudes: list[np.ndarray] = []
+        self._steady_reanchor = False
         self._last_aae = float("nan")
 
     # ------------------------------------------------------------------ inputs
@@ -302,7 +306,8 @@ class GraphSlamEngine:
 
         The tracks measure the distance along the floor; on a ramp of pitch p the map plane sees
         cos(p) of it (1 % at 8 deg, 2.2 % at 12 deg: what the odometry alone overstates a trench
-        with slopes by). Without an IMU the odometry is used as it is.
+        with slopes by). Without an IMU the odometry is not projected (nor scaled: the scale is
+        only learnt with an IMU).
         """
         last, self._odom_raw = self._odom_raw, raw
         if last is None or not self._odom_p:
@@ -411,6 +416,9 @@ class GraphSlamEngine:
             self._failures += 1
             if self._failures >= cfg.k_failures and not self._degraded:
                 self._degraded = True
+                # the scale anchor is kept across the spell: its next sample spans dead reckoning
+                # plus the re-anchoring registration. Resetting it here was measured worse on the
+                # rough bags (mean ATE 0.071 against 0.046 m over three seeds: fewer samples)
                 self.stats.degraded_spells += 1
             if self._degraded:
                 self.stats.degraded_scans += 1
@@ -433,12 +441,16 @@ class GraphSlamEngine:
             if unmatched is not None:
                 make_kf = True
                 self.stats.source_keyframes += 1
-        restart = status == "failed" and self._degraded and result is not None
+        restart = (status == "failed" and self._degraded and result is not None
+                   and self._unregistered_travel >= cfg.restart_travel_m)
         if restart:
-            # a level scan that does not match: the robot drove out of the submap during the spell
-            # (a long ramp); a new keyframe at the prediction starts a submap there
+            # a level scan that does not match after the robot drove on through the spell (a long
+            # ramp): a keyframe at the prediction, so that the next scans have something to match
             make_kf = True
             self.stats.submap_restarts += 1
+            self._scale_anchor = None
+        if status == "registered" and self._steady_reanchor:
+            make_kf = True  # the slope's attitude becomes the tilt test's reference
         self._travelled += math.hypot(delta[0], delta[1])
         if status != "registered":
             self._unregistered_travel += math.hypot(delta[0], delta[1])
@@ -667,6 +679,8 @@ class GraphSlamEngine:
 
     def _tilt_failed(self, attitude: np.ndarray | None) -> bool:
         cfg = self.config
+        self._last_aae = float("nan")
+        self._steady_reanchor = False
         if cfg.policy != "adaptive" or cfg.theta_deg is None:
             return False
         if attitude is None:
@@ -678,7 +692,8 @@ class GraphSlamEngine:
         del self._recent_attitudes[:-(cfg.steady_scans + 1)]
         ref = self.keyframes[-1].attitude
         if self._degraded and cfg.reanchor == "steady" and self._attitude_steady():
-            return False  # settled on a slope: the scan plane stays put again, re-anchor here
+            self._steady_reanchor = True  # settled on a slope: the scan plane stays put again
+            return False
         if cfg.aae_reference == "level" or self._degraded:
             # degraded: re-anchor on the next level scan; the keyframe's attitude may be the tilt
             # that started the spell, and on level ground every scan would fail against it
@@ -892,6 +907,7 @@ class GraphSlamEngine:
     def optimize(self, iterations: int = 15) -> None:
         if len(self.graph) < 2:
             return
+        self._scale_anchor = None  # the anchor's pose moves with the graph
         last = self.keyframes[-1].index
         before = self.graph.poses[last].copy()
         report = self.graph.optimize(iterations=iterations, backend=self.config.backend)

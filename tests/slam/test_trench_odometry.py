@@ -104,8 +104,32 @@ def test_a_degraded_spell_that_leaves_the_submap_starts_a_new_one() -> None:
     m = slam.metrics()
     assert m["degraded_spells"] == 1 and m["submap_restarts"] == 1
     assert not slam.degraded()
-    statuses = [r.status for r in slam.engine.scans[36:]]
-    assert statuses.count("registered") + statuses.count("keyframe") == len(statuses)
+    # 0.75 m unregistered in the spell; the restart waits for restart_travel_m (1 m) of it
+    statuses = [r.status for r in slam.engine.scans]
+    restart = statuses.index("keyframe", 35)
+    assert set(statuses[35:restart]) == {"failed"} and 5 <= restart - 35 <= 6
+    assert set(statuses[restart + 1:]) <= {"registered", "keyframe"}
+    # and the pose carried on through the spell and the restart (not reset)
+    assert abs(slam.trajectory()[-1].pose.x - (poses[-1].x - poses[0].x)) < 0.1
+
+
+def test_a_short_occlusion_in_a_degraded_spell_is_no_restart() -> None:
+    # the same spell, but the robot creeps (1 cm per scan) and the foreign scans last 8 scans: it
+    # has not left its submap, so no keyframe may be made from what occluded the view
+    n = 60
+    poses = [Pose2D(1.0 + 0.01 * k, 0.0, 0.0) for k in range(n)]
+    pitch = [math.radians(9.0) if 20 <= k < 35 else 0.0 for k in range(n)]
+    msgs = drive(poses, room_segments(), pitch=pitch)
+    clutter = corridor_segments(length=3.0, width=0.8, brackets=True) + np.array([0.5, 0.0, 0.5, 0.0])
+    rng = np.random.default_rng(5)
+    scans = [m for m in msgs if isinstance(m, LaserScan)]
+    for k in range(45, 53):  # the first level scans after the spell (the attitude lags the pitch)
+        scans[k].ranges[:] = make_scan(scans[k].header.stamp, cast(poses[k], clutter) + rng.normal(0, 0.005, 360)).ranges
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10, reanchor="level")
+    _feed(slam, msgs)
+    m = slam.metrics()
+    assert m["degraded_spells"] == 1 and m["submap_restarts"] == 0
+    assert not slam.degraded()  # re-anchored on the room once the view was clear
 
 
 def test_on_a_steady_slope_a_degraded_spell_re_anchors_without_waiting_for_level_ground() -> None:
@@ -122,3 +146,16 @@ def test_on_a_steady_slope_a_degraded_spell_re_anchors_without_waiting_for_level
         assert m["degraded_spells"] == 1
         assert m["tilt_failures"] == failures, reanchor
         assert slam.degraded() is (reanchor == "level")
+
+
+def test_a_robot_that_stops_on_a_ramp_re_anchors_once() -> None:
+    # the steady re-anchor makes a keyframe, so the slope becomes the tilt test's reference; without
+    # it the next scan is tested against the level keyframe again and the spells repeat
+    n = 70
+    poses = [Pose2D(1.0 + 0.05 * min(k, 22), 0.0, 0.0) for k in range(n)]  # stops 2 scans onto the ramp
+    pitch = [math.radians(9.0) if k >= 20 else 0.0 for k in range(n)]
+    slam = _make(AdaptiveSlam, loop_closure=False, theta_deg=5.0, k_failures=10)
+    _feed(slam, drive(poses, room_segments(), pitch=pitch))
+    m = slam.metrics()
+    assert m["degraded_spells"] == 1 and m["tilt_failures"] == 10
+    assert not slam.degraded()

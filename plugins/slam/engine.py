@@ -62,6 +62,26 @@ def _without_beams(scan: LaserScan, beams: np.ndarray) -> LaserScan:
                      scan.scan_time, scan.range_min, scan.range_max, ranges, scan.intensities)
 
 
+def _clamp_along_weak_axis(result: Any, predicted: np.ndarray, ratio: float, limit: float) -> tuple[Any, bool]:
+    """Where a registration's xy information is degenerate (min/max eigenvalue below ``ratio``), clamp
+    its correction of ``predicted`` along the weak eigenvector to ``limit`` (0: keep the prediction
+    there) and drop the information along it (P I P stays positive semi-definite). Returns the
+    result, and whether it was clamped."""
+    info = result.information
+    eigval, eigvec = np.linalg.eigh(info[:2, :2])
+    if eigval[1] <= 0 or eigval[0] >= ratio * eigval[1]:
+        return result, False
+    e = eigvec[:, 0]
+    along = float(e @ (result.pose[:2] - predicted[:2]))
+    if limit > 0 and abs(along) <= limit:
+        return result, False
+    pose = result.pose.copy()
+    pose[:2] -= e * (along - math.copysign(limit, along))
+    keep = np.eye(3)
+    keep[:2, :2] -= np.outer(e, e)
+    return replace(result, pose=pose, information=keep @ info @ keep), True
+
+
 def _yaw_only(attitude: np.ndarray) -> np.ndarray:
     """The level attitude with the same heading (reference for an absolute tilt test)."""
     yaw = math.atan2(attitude[1, 0], attitude[0, 0])
@@ -562,17 +582,9 @@ class GraphSlamEngine:
         (the IMU + odometry prediction is kept there) and so is the registration factor's
         information along it, so that in the pose graph the odometry factor carries the axis.
         """
-        info = result.information
-        eigval, eigvec = np.linalg.eigh(info[:2, :2])
-        if eigval[1] <= 0 or eigval[0] >= self.config.degeneracy_ratio * eigval[1]:
-            return result.pose, result
-        self.stats.degenerate_scans += 1
-        e = eigvec[:, 0]
-        pose = result.pose.copy()
-        pose[:2] -= e * float(e @ (result.pose[:2] - predicted[:2]))
-        keep = np.eye(3)
-        keep[:2, :2] -= np.outer(e, e)  # P info P stays positive semi-definite
-        return pose, replace(result, pose=pose, information=keep @ info @ keep)
+        result, clamped = _clamp_along_weak_axis(result, predicted, self.config.degeneracy_ratio, 0.0)
+        self.stats.degenerate_scans += int(clamped)
+        return result.pose, result
 
     def _sample_odometry_scale(self, t: float, pose: np.ndarray, information: np.ndarray) -> None:
         """Estimate the odometry's scale from scans that pin the position along the motion.
@@ -621,22 +633,12 @@ class GraphSlamEngine:
         Measured on the rough bag, limiting only while the attitude differs from the keyframe's
         was worse (ATE 0.16 m against 0.11 m): the plane also pitches against a level keyframe.
         """
-        info = result.information
-        eigval, eigvec = np.linalg.eigh(info[:2, :2])
-        if eigval[1] <= 0 or eigval[0] >= self.config.axial_ratio * eigval[1]:
-            return result.pose, result
-        e = eigvec[:, 0]
-        along = float(e @ (result.pose[:2] - predicted[:2]))
         limit = self.config.axial_step_m + self.config.axial_step_frac * step
-        if abs(along) <= limit:
-            return result.pose, result
-        self._limited = True
-        self.stats.axial_limited += 1
-        pose = result.pose.copy()
-        pose[:2] -= e * (along - math.copysign(limit, along))
-        keep = np.eye(3)
-        keep[:2, :2] -= np.outer(e, e)
-        return pose, replace(result, pose=pose, information=keep @ info @ keep)
+        result, clamped = _clamp_along_weak_axis(result, predicted, self.config.axial_ratio, limit)
+        if clamped:
+            self._limited = True
+            self.stats.axial_limited += 1
+        return result.pose, result
 
     def _recover(self, pts: np.ndarray, predicted: np.ndarray, prior_info: np.ndarray, first: Any) -> Any:
         """A poor ICP match: search a window on the submap's likelihood field, refine, keep the better."""

@@ -280,10 +280,6 @@ class Runtime:
         self._interrupted = self._interrupted or interrupted
         self._stop_requested = True
 
-    @property
-    def stop_requested(self) -> bool:
-        return self._stop_requested
-
     # ------------------------------------------------------------------ run
 
     def run(self, *, duration_s: float | None = None, progress: ProgressCallback | None = None) -> RunSummary:

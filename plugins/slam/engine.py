@@ -288,7 +288,6 @@ class GraphSlamEngine:
         self.loop_log: list[tuple[Any, ...]] = []
         self.debug: list[dict[str, Any]] | None = None
         self._recovered = False
-        self._limited = False
         self._recent_attitudes: list[np.ndarray] = []
         self._steady_reanchor = False
         self._last_aae = float("nan")
@@ -425,10 +424,11 @@ class GraphSlamEngine:
                 pose = result.pose
                 if cfg.degeneracy_ratio > 0:
                     pose, result = self._keep_prediction_along_weak_axis(result, predicted)
-                self._limited = False
+                limited = False
                 if cfg.axial_ratio > 0 and attitude is not None:
-                    pose, result = self._limit_weak_axis_correction(result, predicted, math.hypot(delta[0], delta[1]))
-                if cfg.odometry_scale and attitude is not None and odom is not None and not self._limited:
+                    result, limited = self._limit_weak_axis_correction(result, predicted, math.hypot(delta[0], delta[1]))
+                    pose = result.pose
+                if cfg.odometry_scale and attitude is not None and odom is not None and not limited:
                     self._sample_odometry_scale(t, pose, result.information)
         if status in ("tilted", "failed"):
             if status == "failed":
@@ -618,7 +618,7 @@ class GraphSlamEngine:
             lo, hi = cfg.scale_limits
             self._odom_scale = float(np.clip(np.median(self._scale_samples), lo, hi))
 
-    def _limit_weak_axis_correction(self, result: Any, predicted: np.ndarray, step: float) -> tuple[np.ndarray, Any]:
+    def _limit_weak_axis_correction(self, result: Any, predicted: np.ndarray, step: float) -> tuple[Any, bool]:
         """Along a trench's weak axis, trust the wheels over a sudden pull of the scan.
 
         What the scan says along the trench axis comes from a few surfaces across it: an end wall,
@@ -632,13 +632,12 @@ class GraphSlamEngine:
         plane; without one (the CARMEN logs) the engine cannot tell that the plane pitches either.
         Measured on the rough bag, limiting only while the attitude differs from the keyframe's
         was worse (ATE 0.16 m against 0.11 m): the plane also pitches against a level keyframe.
+        Returns the result and whether it was limited.
         """
         limit = self.config.axial_step_m + self.config.axial_step_frac * step
         result, clamped = _clamp_along_weak_axis(result, predicted, self.config.axial_ratio, limit)
-        if clamped:
-            self._limited = True
-            self.stats.axial_limited += 1
-        return result.pose, result
+        self.stats.axial_limited += int(clamped)
+        return result, clamped
 
     def _recover(self, pts: np.ndarray, predicted: np.ndarray, prior_info: np.ndarray, first: Any) -> Any:
         """A poor ICP match: search a window on the submap's likelihood field, refine, keep the better."""

@@ -38,7 +38,7 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
-from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, Pose2D, WheelOdometry
+from trenchbot.core.messages import AttitudeEstimate, ImuSample, LaserScan, Pose2D, ScanSource, WheelOdometry
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.slam.geometry import between, compose, rot, transform_points, wrap
 from trenchbot.plugins.slam.grid_map import LogOddsGrid
@@ -53,6 +53,13 @@ from trenchbot.plugins.slam.scan_matching import (
     scan_points,
     voxel_filter,
 )
+
+
+def _either(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
+    """The union of two beam masks, either of which may be None (no beams)."""
+    if a is None:
+        return b
+    return a if b is None else a | b
 
 
 def _without_beams(scan: LaserScan, beams: np.ndarray) -> LaserScan:
@@ -143,6 +150,10 @@ class EngineConfig(PluginConfig):
         "at least this strongly (log-odds) are moving things: not registered, not mapped (null = off)")
     dynamic_radius_m: float = Field(0.15, ge=0, description="neighbourhood that must be free for a dynamic return")
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
+    registration_sources: Literal["all", "lidar"] = Field(
+        "lidar", description="which returns of a fused scan are registered (and make the keyframes' submap points): "
+        "'lidar', the depth camera's go into the occupancy map only (its cable trays and brackets, cut off at the "
+        "edge of its field of view, shortened the registered motion along a straight trench by 1-1.6 %), or 'all'")
     new_source_beams: int = Field(
         10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
         "none of is left out of the registration, and the scan, if it registers, becomes a keyframe")
@@ -378,20 +389,24 @@ class GraphSlamEngine:
         t = float(scan.header.stamp)
         if cfg.floor_filter and self.imu_active:
             scan = self._drop_floor_hits(scan)
+        unregistered = self._unregistered_source_beams(sources)
+        if unregistered is not None:  # as if those beams had no return, for the new-source test too
+            sources = np.where(unregistered, ScanSource.NONE.value, sources)
         present = self._sources_present(scan, sources)
         odom = self.odometry_at(t)
         if self._last_pose is None:
             pose = np.zeros(3)
-            self._new_keyframe(scan, self._points(scan), t, pose, odom, None, first=True, sources=present)
+            self._new_keyframe(scan, self._points(scan, unregistered), t, pose, odom, None, first=True,
+                               sources=present)
             self._finish_scan(t, pose, odom, start)
             return pose
         predicted, prior_info, delta = self._predict(t, odom)
         dynamic = self._dynamic_returns(scan, predicted)
-        full = self._points(scan if dynamic is None else _without_beams(scan, dynamic))
+        full = self._points(scan, _either(dynamic, unregistered))
         unmatched = self._unmatched_source_beams(sources, present)
         pts = full
         if unmatched is not None:
-            pts = self._points(_without_beams(scan, unmatched if dynamic is None else unmatched | dynamic))
+            pts = self._points(scan, _either(_either(unmatched, dynamic), unregistered))
         attitude = self.imu.attitude() if self.imu_active else None
         status = "registered"
         pose = predicted
@@ -491,7 +506,8 @@ class GraphSlamEngine:
         if sources is None:
             return frozenset()
         values, counts = np.unique(sources[scan.valid_mask], return_counts=True)
-        return frozenset(int(v) for v, c in zip(values, counts, strict=True) if c >= self.config.new_source_beams)
+        return frozenset(int(v) for v, c in zip(values, counts, strict=True)
+                         if c >= self.config.new_source_beams and v != ScanSource.NONE.value)
 
     def _unmatched_source_beams(self, sources: np.ndarray | None, present: frozenset[int]) -> np.ndarray | None:
         """Beams from a source the last keyframe has no returns from, or None.
@@ -512,8 +528,18 @@ class GraphSlamEngine:
             return None
         return np.isin(sources, np.fromiter(new, dtype=sources.dtype))
 
-    def _points(self, scan: LaserScan) -> np.ndarray:
+    def _unregistered_source_beams(self, sources: np.ndarray | None) -> np.ndarray | None:
+        """Beams whose source is not registered (``registration_sources``), or None when every beam is."""
+        if sources is None or self.config.registration_sources == "all":
+            return None
+        mask = (sources != ScanSource.LIDAR.value) & (sources != ScanSource.NONE.value)
+        return mask if mask.any() else None
+
+    def _points(self, scan: LaserScan, without: np.ndarray | None = None) -> np.ndarray:
+        """The scan's returns in the robot frame (minus the ``without`` beams), ready for registration."""
         cfg = self.config
+        if without is not None:
+            scan = _without_beams(scan, without)
         pts = scan_points(scan, min_range=cfg.min_range, max_range=cfg.max_range)
         if cfg.scan_voxel > 0:
             pts = voxel_filter(pts, cfg.scan_voxel)

@@ -3,7 +3,8 @@
 Closed loop in the simulated trench (bench-nav: LIDAR + depth camera fused, adaptive SLAM). The
 first keyframe holds LIDAR returns only; the depth returns that appear next (cable trays, closer
 than the walls) used to pull the registration by 1.4-1.8 degrees, an error every later keyframe
-kept (0.6-1.4 m off at 20-30 m in Table 2).
+kept (0.6-1.4 m off at 20-30 m in Table 2). By default the depth returns are not registered at all
+(``registration_sources: lidar``); with ``all`` the new-source test is what keeps the heading.
 """
 
 from __future__ import annotations
@@ -34,8 +35,15 @@ def heading_errors_deg(folder: Path, overrides: list[str]) -> tuple[np.ndarray, 
     return np.abs(np.array(errors)), slam.metrics()
 
 
-def test_a_source_that_starts_late_does_not_rotate_the_map(tmp_path: Path) -> None:
+def test_lidar_only_registration_does_not_rotate_the_map(tmp_path: Path) -> None:
     errors, metrics = heading_errors_deg(tmp_path, [])
+    assert len(errors) >= 35
+    assert metrics["source_keyframes"] == 0  # the depth returns are mapped, never registered
+    assert errors.max() < 0.4, f"heading error up to {errors.max():.2f} deg"
+
+
+def test_a_source_that_starts_late_does_not_rotate_the_map(tmp_path: Path) -> None:
+    errors, metrics = heading_errors_deg(tmp_path, ["slam.params.registration_sources=all"])
     assert len(errors) >= 35
     assert metrics["source_keyframes"] >= 1  # the depth camera did start after the first keyframe
     assert errors.max() < 0.4, f"heading error up to {errors.max():.2f} deg"
@@ -43,6 +51,7 @@ def test_a_source_that_starts_late_does_not_rotate_the_map(tmp_path: Path) -> No
 
 def test_registering_the_new_source_at_once_is_what_rotated_it(tmp_path: Path) -> None:
     # the check above can fail: with the mechanism off, the same start rotates the map
-    errors, metrics = heading_errors_deg(tmp_path, ["slam.params.new_source_beams=100000"])
+    errors, metrics = heading_errors_deg(tmp_path, ["slam.params.registration_sources=all",
+                                                  "slam.params.new_source_beams=100000"])
     assert metrics["source_keyframes"] == 0
     assert errors.max() > 0.8

@@ -151,9 +151,10 @@ class EngineConfig(PluginConfig):
     dynamic_radius_m: float = Field(0.15, ge=0, description="neighbourhood that must be free for a dynamic return")
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
     registration_sources: Literal["all", "lidar"] = Field(
-        "lidar", description="which returns of a fused scan are registered (and make the keyframes' submap points): "
-        "'lidar', the depth camera's go into the occupancy map only (its cable trays and brackets, cut off at the "
-        "edge of its field of view, shortened the registered motion along a straight trench by 1-1.6 %), or 'all'")
+        "all", description="which returns of a fused scan are registered (and make the keyframes' submap points): "
+        "'all', or 'lidar': the depth camera's go into the occupancy map only (registered, the returns it sees "
+        "where its field of view cuts the structure off shorten the motion along a straight trench by up to "
+        "1.6 %; without them the wheels' 2 % slip goes uncorrected along the featureless middle: docs/slam.md)")
     new_source_beams: int = Field(
         10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
         "none of is left out of the registration, and the scan, if it registers, becomes a keyframe")

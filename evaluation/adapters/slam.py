@@ -101,6 +101,6 @@ def run_fig13_setting(params: dict[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"{bag} changed since the sweep was planned (its SHA-256 differs); run the "
                               "command again to plan it anew", key_path="params.bag")
     else:
-        bag = cached_rough_bag(Path(params["artifact_dir"]), float(params.get("bag_duration_s", 160.0)),
-                               int(params.get("bag_seed", 0)))
+        seed = params.get("bag_seed", params.get("seed", 0))  # a suite without bag_seed records one bag per seed
+        bag = cached_rough_bag(Path(params["artifact_dir"]), float(params.get("bag_duration_s", 160.0)), int(seed))
     return _metrics(run_log(bag, slam=slam, sets=_sets(params), out=None))

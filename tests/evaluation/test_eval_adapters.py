@@ -93,3 +93,21 @@ def test_table2_case_through_the_harness(tmp_path):
     assert 1.5 <= metrics["elapsed_s"] <= 2.0 and metrics["travelled_m"] > 0
     assert result["identity"]["profile"]["name"] == "bench-nav"
     assert any((tmp_path / "t2" / "artifacts").rglob("map.yaml"))
+
+
+def test_slam_rough_suite_records_one_bag_per_seed(tmp_path):
+    from trenchbot.evaluation.adapters.slam import rough_bag_path, run_fig13_setting
+
+    spec, path = load_spec("suite:slam-rough")
+    runs = plan_runs(spec, path)
+    assert len(runs) == len(spec.points) * len(spec.seed_list) and len(spec.seed_list) >= 10
+    assert "bag_seed" not in runs[0].identity["params"]  # the run's seed picks the recording
+    sweep = tmp_path / "sweep"
+    art = sweep / "artifacts" / ("0" * 64)
+    art.mkdir(parents=True)
+    for seed in (3, 4):
+        metrics = run_fig13_setting({"seed": seed, "artifact_dir": str(art), "slam": "dead-reckoning",
+                                     "bag_duration_s": 3.0})
+        assert metrics["ground_truth.poses_scored"] > 10
+        assert (rough_bag_path(sweep, 3.0, seed).parent / "done").is_file()
+    assert not rough_bag_path(sweep, 3.0, 0).parent.exists()

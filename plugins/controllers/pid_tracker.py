@@ -10,7 +10,8 @@ difference of the track speeds ``u = right - left``, updated in velocity (increm
 
 so each track speed changes by -du/2 and +du/2 per cycle around the common cruise speed: no
 integrator windup (the increment form saturates its output) and a bumpless start. The gains are in
-m/s of speed difference per radian.
+m/s of speed difference per radian. While ``|e|`` exceeds ``rotate_threshold_deg`` the robot turns on
+the spot at its full turn rate, outside the PID, which restarts once the look-ahead point is ahead.
 """
 
 from __future__ import annotations
@@ -56,6 +57,12 @@ class PidTracker(PathTracker):
         c = self.config
         target = cursor.point_at(proj.s + c.lookahead)
         e = self.bearing_to(inputs.pose, target)
+        if abs(e) > math.radians(c.rotate_threshold_deg):
+            # on the spot at the full turn rate; the PID starts afresh (bumpless) once the path is ahead.
+            # Through the PID, the speed difference saturated at the start of a large turn and its
+            # incremental form then ran the turn down to nothing short of the threshold.
+            self.reset_state()
+            return 0.0, math.copysign(self.limits.max_angular, e)
         u_max = self.limits.max_angular * self.limits.track_width
         if not self._primed:  # first cycle on a path: start from the positional form, no derivative kick
             self.errors = [e, e]
@@ -68,8 +75,7 @@ class PidTracker(PathTracker):
         self.u = min(max(self.u + du, -u_max), u_max)
         self.errors = [e, e1]
         w = self.u / self.limits.track_width
-        v = 0.0 if abs(e) > math.radians(c.rotate_threshold_deg) else speed * max(0.0, math.cos(e))
-        return v, w
+        return speed * max(0.0, math.cos(e)), w
 
 
 PLUGINS = [PidTracker]

@@ -21,7 +21,9 @@ class TrackerConfig(PluginConfig):
     goal_tolerance: float = Field(0.05, gt=0, description="stop this close to the path's end, m")
     min_speed: float = Field(0.03, ge=0, description="creep speed near the end of the path, m/s")
     rotate_threshold_deg: float = Field(
-        60.0, gt=0, le=180, description="turn on the spot while the heading error exceeds this"
+        30.0, gt=0, le=180, description="turn on the spot while the heading error exceeds this (deg). In a 1.2 m "
+        "trench a crawler that drives on while still 60 deg off the path swings 0.2 m sideways: at the bench's "
+        "turn-around that put it on a bracket"
     )
     spacing: float = Field(0.05, gt=0, description="the path is resampled to this spacing, m")
 

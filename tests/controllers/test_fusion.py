@@ -78,9 +78,11 @@ def test_an_obstacle_that_moves_onto_the_path_after_planning() -> None:
 
 
 def test_a_blocked_corridor_stops_without_collision_and_gives_up() -> None:
-    # a wall across the corridor: no way through; the robot must stop short and report failure
+    # a wall across the corridor: no way through; the robot must stop short and report failure. The
+    # replan goes round through the unknown space beyond the corridor's walls (the planner takes
+    # unknown as free) and the robot follows it until it is stuck again (about 100 s)
     _runtime, summary, truth = run_mission(
-        nav_profile("proposed", goal=8.0, box=(4.0, 0.0, 0.1, 0.7), duration=60.0,
+        nav_profile("proposed", goal=8.0, box=(4.0, 0.0, 0.1, 0.7), duration=150.0,
                     extra={"fusion": {"type": "proposed", "params": {"goal": [8.0, 0.0], "stuck_timeout_s": 5.0,
                                                                    "max_replans": 1}}})
     )

@@ -79,6 +79,14 @@ def test_a_tracker_turns_on_the_spot_when_facing_away() -> None:
     assert cmd.linear == 0.0 and abs(cmd.angular) > 0.5
 
 
+@pytest.mark.parametrize("cls", [PidTracker, PurePursuit])
+def test_a_reversed_path_is_turned_onto_without_swinging_into_a_trench_wall(cls: type) -> None:
+    # the bench's turn-around: facing +x at the end of the outbound leg, the way back runs along -x
+    _, pose, errors, _ = track(cls, [[0.0, 0.0], [-5.0, 0.0]], Pose2D(0.0, 0.0, 0.0), steps=150)
+    assert errors.max() < 0.1, f"swung {errors.max():.2f} m off the path"
+    assert pose.x < -1.0  # and then drove back
+
+
 def test_a_tracker_needs_a_path_and_valid_parameters() -> None:
     ctl = PidTracker({}, context=RuntimeContext())
     ctl.setup()

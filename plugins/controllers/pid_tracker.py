@@ -62,7 +62,9 @@ class PidTracker(PathTracker):
             # Through the PID, the speed difference saturated at the start of a large turn and its
             # incremental form then ran the turn down to nothing short of the threshold.
             self.reset_state()
-            return 0.0, math.copysign(self.limits.max_angular, e)
+            w = math.copysign(self.limits.max_angular, e)
+            self.u = w * self.limits.track_width  # what track_speeds reports; priming overwrites it
+            return 0.0, w
         u_max = self.limits.max_angular * self.limits.track_width
         if not self._primed:  # first cycle on a path: start from the positional form, no derivative kick
             self.errors = [e, e]

@@ -152,9 +152,9 @@ class EngineConfig(PluginConfig):
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
     registration_sources: Literal["all", "lidar"] = Field(
         "all", description="which returns of a fused scan are registered (and make the keyframes' submap points): "
-        "'all', or 'lidar': the depth camera's go into the occupancy map only (registered, the returns it sees "
-        "where its field of view cuts the structure off shorten the motion along a straight trench by up to "
-        "1.6 %; without them the wheels' 2 % slip goes uncorrected along the featureless middle: docs/slam.md)")
+        "'all', or 'lidar': the depth camera's go into the occupancy map only (registered, they shorten the "
+        "motion along a straight trench by up to 1.6 %, for reasons not yet established; without them the "
+        "wheels' 2 % slip goes uncorrected along the featureless middle: docs/slam.md)")
     new_source_beams: int = Field(
         10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
         "none of is left out of the registration, and the scan, if it registers, becomes a keyframe")
@@ -403,11 +403,12 @@ class GraphSlamEngine:
             return pose
         predicted, prior_info, delta = self._predict(t, odom)
         dynamic = self._dynamic_returns(scan, predicted)
-        full = self._points(scan, _either(dynamic, unregistered))
+        excluded = _either(dynamic, unregistered)  # neither registered nor kept as keyframe points
+        full = self._points(scan, excluded)
         unmatched = self._unmatched_source_beams(sources, present)
         pts = full
         if unmatched is not None:
-            pts = self._points(scan, _either(_either(unmatched, dynamic), unregistered))
+            pts = self._points(scan, _either(unmatched, excluded))
         attitude = self.imu.attitude() if self.imu_active else None
         status = "registered"
         pose = predicted

@@ -9,17 +9,28 @@ top_height + top_margin]`` are obstacles; they are binned by bearing into the 72
 the nearest planar range. Unlike the paper's fixed row band, this is exact at every distance and
 for any tilt, so it never reports the floor and never loses a low obstacle when the robot pitches.
 
-The per-pixel loop is a numba kernel (one pass, no temporaries).
+Two biases of "the nearest pixel in the slot", both measured on the simulated trench (docs/perception.md):
+
+- A 0.5 deg slot holds two or three pixel columns of the 320-pixel camera. The nearest of them lies
+  at the slot's outer edge on a wall beside the robot, but is filed at the slot's centre bearing, so
+  the wall is drawn bent inwards by up to ``range * 0.25 deg``. ``slot_sampling: ray`` (default) keeps
+  only the pixels within half a pixel of the slot's centre ray, as a laser beam would.
+- The nearest of a slot's tens of noisy pixels (rows at different heights on the same surface) lies
+  about two sigma short. With ``gate_sigmas`` > 0 the slot's range is the mean of the pixels within
+  that many sigma of the nearest, with sigma from the camera's axial noise model ``depth_sigma``.
+
+The per-pixel loop is a numba kernel (two passes over the image).
 """
 
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numba
 import numpy as np
 import numpy.typing as npt
+from pydantic import Field
 from trenchbot.core.messages import Attitude, DepthImage
 from trenchbot.plugins.perception.pseudo_laser_common import (
     BODY_FROM_OPTICAL,
@@ -46,10 +57,16 @@ def _project_and_bin(
     angle_min: float,
     increment: float,
     count: int,
+    ray_window: float,
+    sigma_a: float,
+    sigma_b: float,
+    gate_sigmas: float,
     out: npt.NDArray[np.float32],
 ) -> int:  # pragma: no cover - compiled
     kept = 0
     rows, cols = depth.shape
+    pixel_slot = np.full(rows * cols, -1, dtype=np.int64)
+    pixel_range = np.empty(rows * cols, dtype=np.float64)
     r00, r01, r02 = rotation[0, 0], rotation[0, 1], rotation[0, 2]
     r10, r11, r12 = rotation[1, 0], rotation[1, 1], rotation[1, 2]
     r20, r21, r22 = rotation[2, 0], rotation[2, 1], rotation[2, 2]
@@ -68,10 +85,38 @@ def _project_and_bin(
             px = r00 * xo + r01 * yo + r02 * z + tx
             py = r10 * xo + r11 * yo + r12 * z + ty
             rng = math.sqrt(px * px + py * py)
-            idx = math.floor((math.atan2(py, px) - angle_min) / increment + 0.5) % count
+            slot = (math.atan2(py, px) - angle_min) / increment
+            nearest = math.floor(slot + 0.5)
+            if ray_window > 0.0:
+                # keep only the pixel(s) whose bearing lies within ray_window pixel pitches of the slot's ray
+                xn = xo + z / fx
+                pitch = abs(math.atan2(r10 * xn + r11 * yo + r12 * z + ty, r00 * xn + r01 * yo + r02 * z + tx)
+                            - math.atan2(py, px)) / increment
+                if abs(slot - nearest) > ray_window * pitch:
+                    continue
+            idx = nearest % count
             if not (out[idx] <= rng):
                 out[idx] = rng
+            pixel_slot[r * cols + c] = idx
+            pixel_range[r * cols + c] = rng
             kept += 1
+    if gate_sigmas > 0.0:
+        # The nearest of many noisy pixels lies about two sigma short of the surface; average the
+        # pixels within gate_sigmas sigma(range) of that minimum instead (the nearest surface).
+        total = np.zeros(count)
+        weight = np.zeros(count)
+        for k in range(rows * cols):
+            idx = pixel_slot[k]
+            if idx < 0:
+                continue
+            near = out[idx]
+            offset = near - 0.4
+            if pixel_range[k] <= near + gate_sigmas * (sigma_a + sigma_b * offset * offset):
+                total[idx] += pixel_range[k]
+                weight[idx] += 1.0
+        for idx in range(count):
+            if weight[idx] > 0.0:
+                out[idx] = total[idx] / weight[idx]
     return kept
 
 
@@ -89,7 +134,18 @@ class PseudoLaserGeometric(PseudoLaserBase):
     name: ClassVar[str] = "pseudo-laser-geometric"
 
     class Config(PseudoLaserConfig):
-        pass
+        slot_sampling: Literal["nearest", "ray"] = Field(
+            "ray",
+            description="ray: a slot keeps the nearest of the pixels on its centre ray (within half a pixel), "
+            "like a laser beam; nearest: the nearest pixel anywhere in the slot (biased toward the slot's edge)",
+        )
+        depth_sigma: tuple[float, float] = Field(
+            (0.0012, 0.0019), description="axial depth noise sigma(z) = a + b (z - 0.4)^2 in m, the Astra's [a, b]"
+        )
+        gate_sigmas: float = Field(
+            5.0, ge=0, description="a slot's range is the mean of its pixels within this many sigma of the nearest "
+            "(0 = the nearest pixel, biased short by about two sigma)",
+        )
 
     config: Config
 
@@ -107,7 +163,9 @@ class PseudoLaserGeometric(PseudoLaserBase):
             depth, float(k.fx), float(k.fy), float(k.cx), float(k.cy), rotation, translation,
             float(image.range_min), float(image.range_max),
             float(self.step_height), float(self.top_height + self.config.top_margin),
-            float(self.layout.angle_min), float(self.layout.increment), int(self.layout.count), out,
+            float(self.layout.angle_min), float(self.layout.increment), int(self.layout.count),
+            0.5 if self.config.slot_sampling == "ray" else 0.0,
+            float(self.config.depth_sigma[0]), float(self.config.depth_sigma[1]), float(self.config.gate_sigmas), out,
         )
         return out
 

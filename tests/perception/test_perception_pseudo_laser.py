@@ -6,7 +6,14 @@ import math
 
 import numpy as np
 import pytest
-from perception_scenes import ASTRA_QVGA, Box, Cable, Scene, cable_range_at_bearing, render_depth
+from perception_scenes import (
+    ASTRA_QVGA,
+    Box,
+    Cable,
+    Scene,
+    cable_range_at_bearing,
+    render_depth,
+)
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import ConfigError, PerceptionError
 from trenchbot.core.messages import (
@@ -166,7 +173,9 @@ def test_variants_agree_on_flat_ground() -> None:
     )
     image = render_depth(scene)
     a = make(PseudoLaserPaper).convert(image)
-    b = make(PseudoLaserGeometric).convert(image)
+    # Eq. 4 files each column's nearest point into a slot; the geometric variant does the same with
+    # ``slot_sampling: nearest`` (its default samples the slot's centre ray instead: tested below).
+    b = make(PseudoLaserGeometric, {"slot_sampling": "nearest", "gate_sigmas": 0}).convert(image)
     # Eq. 4 keeps one point per image column; seen from base_link (22 cm behind the camera) a
     # column's farther points can fall in another slot, so at most a slot or two at an occlusion
     # edge may differ in validity. Everywhere else the two agree within a centimetre.
@@ -319,3 +328,50 @@ def test_paper_live_floor_cut_follows_roll() -> None:
     # A fixed max_depth replaces the floor cut altogether.
     capped = make(PseudoLaserPaper, {"max_depth": 0.7}).convert(render_depth(wall_scene(0.95)))
     assert not capped.valid_mask.any()  # the wall is 0.73 m from the camera
+
+
+# --------------------------------------------------------------------------- slot sampling (geometric)
+
+SIDE_WALL_Y = 0.42
+
+
+def _side_wall_errors(params: dict, image: DepthImage) -> tuple[np.ndarray, np.ndarray]:
+    """(bearing, range - truth) of the slots between 8 and 25 deg that see the wall at y = 0.42."""
+    scan = make(PseudoLaserGeometric, params).convert(image)
+    bearings = scan.angles
+    band = (np.degrees(bearings) > 8) & (np.degrees(bearings) < 25) & scan.valid_mask
+    truth = SIDE_WALL_Y / np.sin(bearings[band])
+    return bearings[band], scan.ranges[band] - truth
+
+
+def test_ray_sampling_puts_a_grazing_wall_where_the_slot_ray_meets_it() -> None:
+    # A wall beside the robot, seen at 8-25 deg: a slot spans up to 6 cm of range along it. The
+    # nearest pixel in the slot lies at the slot's outer edge, so a "nearest" scan draws the wall
+    # short and bent inwards; the pixels on the slot's own ray put it where the ray meets the wall.
+    image = render_depth(Scene(boxes=[Box((0.5, SIDE_WALL_Y, 0.0), (6.0, 0.6, 1.0))], floor=False))
+    _, nearest = _side_wall_errors({"slot_sampling": "nearest", "gate_sigmas": 0}, image)
+    bearings, ray = _side_wall_errors({"slot_sampling": "ray", "gate_sigmas": 0}, image)
+    assert bearings.size > 25
+    assert nearest.mean() < -0.01
+    assert abs(ray.mean()) < 0.002
+    # Half a pixel (0.1 deg) of bearing moves a grazing point by r / tan(theta) * 0.1 deg along it.
+    assert np.all(np.abs(ray) < SIDE_WALL_Y / np.sin(bearings) / np.tan(bearings) * math.radians(0.11) + 1e-3)
+
+
+def test_the_range_gate_removes_the_nearest_noisy_pixel_bias() -> None:
+    # A wall 1.5 m ahead with the Astra-like axial noise the plugin assumes: the nearest of a slot's
+    # ~60 noisy pixels lies about 2.4 sigma short; the mean of those within 5 sigma of it does not.
+    clean = render_depth(Scene(boxes=[Box((1.5, -1.0, 0.0), (1.8, 1.0, 1.0))], floor=False))
+    a, b = 0.0012, 0.0019
+    rng = np.random.default_rng(7)
+    z = clean.depth.astype(np.float64)
+    noisy = (z + rng.standard_normal(z.shape) * (a + b * (z - 0.4) ** 2)).astype(np.float32)
+    image = DepthImage(clean.header, noisy, clean.intrinsics, clean.range_min, clean.range_max)
+    sigma = a + b * 1.1**2
+    errors = {}
+    for gate in (0.0, 5.0):
+        scan = make(PseudoLaserGeometric, {"gate_sigmas": gate, "depth_sigma": [a, b]}).convert(image)
+        ok = scan.valid_mask & (np.abs(scan.angles) < math.radians(20))
+        errors[gate] = scan.ranges[ok] - 1.5 / np.cos(scan.angles[ok])
+    assert errors[0.0].mean() < -1.8 * sigma
+    assert abs(errors[5.0].mean()) < 0.2 * sigma

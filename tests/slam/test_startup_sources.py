@@ -57,10 +57,21 @@ def test_lidar_only_registration_keeps_the_distance(tmp_path: Path) -> None:
     assert abs(shortfall) < 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
-def test_registered_depth_returns_shorten_the_distance(tmp_path: Path) -> None:
-    # the check above can fail: the camera's cut-off trays and brackets pull the registration back
-    shortfall, true = along_track_shortfall(tmp_path, [])
+NEAREST_PIXEL = ["perception.pseudo-laser.params.slot_sampling=nearest", "perception.pseudo-laser.params.gate_sigmas=0"]
+
+
+def test_registered_depth_returns_from_the_nearest_pixel_shorten_the_distance(tmp_path: Path) -> None:
+    # the check above can fail: the nearest noisy pixel per slot draws far bracket arms short, so
+    # the arms seem to move with the robot and pull the registration back (1.2 % when measured)
+    shortfall, true = along_track_shortfall(tmp_path, NEAREST_PIXEL)
     assert shortfall > 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
+
+
+def test_registered_depth_returns_sampled_on_the_slot_ray_keep_the_distance_closer(tmp_path: Path) -> None:
+    # the pseudo-laser's defaults (slot ray, nearest-surface gate): 0.6 % short when measured
+    shortfall, true = along_track_shortfall(tmp_path, [])
+    assert true > 8.0
+    assert abs(shortfall) < 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
 def test_lidar_only_registration_does_not_rotate_the_map(tmp_path: Path) -> None:

@@ -8,7 +8,11 @@ perception:
   attitude: {type: attitude-complementary}
   pseudo-laser: {type: pseudo-laser-geometric}
   scan-fusion: {type: scan-fusion}
-slam: {type: adaptive, params: {loop_closure: false}}  # a straight trench has no loops: a false closure shortens the map
+slam:
+  type: adaptive
+  params:
+    loop_closure: false          # a straight trench has no loops: a false closure shortens the map
+    scale_min_samples: 2         # only its end walls pin the position along it: the two slip samples by the start
 planner:
   type: forward-astar
   params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}

@@ -130,6 +130,8 @@ class EngineConfig(PluginConfig):
         2.0e4, gt=0, description="a registered scan whose information along the motion (1/m^2) is at least this "
         "(and whose correction was not limited) anchors a scale sample")
     scale_baseline_m: float = Field(1.0, gt=0, description="odometry travel between the two anchors of a sample (m)")
+    normals_per_source: bool = Field(
+        True, description="fit a keyframe's normals within each scan source (LIDAR, depth), not across them")
     scale_samples: int = Field(15, ge=1, description="the scale is the median of the last this many samples")
     scale_min_samples: int = Field(3, ge=1, description="samples before the scale is applied")
     scale_limits: tuple[float, float] = Field((0.85, 1.15), description="the scale is clipped to this range")
@@ -398,7 +400,7 @@ class GraphSlamEngine:
         if self._last_pose is None:
             pose = np.zeros(3)
             self._new_keyframe(scan, self._points(scan, unregistered), t, pose, odom, None, first=True,
-                               sources=present)
+                               sources=present, beams=(sources, unregistered))
             self._finish_scan(t, pose, odom, start)
             return pose
         predicted, prior_info, delta = self._predict(t, odom)
@@ -497,7 +499,7 @@ class GraphSlamEngine:
                                "inliers": quality, "recovered": self._recovered, "aae": self._last_aae})
         if make_kf:
             self._new_keyframe(scan, full, t, pose, odom, None if restart else result, dynamic=dynamic,
-                               sources=present)
+                               sources=present, beams=(sources, excluded))
             self.scans.append(ScanRecord(t, self.keyframes[-1].index, np.zeros(3), "keyframe", quality))
         else:
             self.scans.append(ScanRecord(t, kf.index, offset, status, quality))
@@ -536,6 +538,24 @@ class GraphSlamEngine:
             return None
         mask = (sources != ScanSource.LIDAR.value) & (sources != ScanSource.NONE.value)
         return mask if mask.any() else None
+
+    def _keyframe_geometry(self, scan: LaserScan, pts: np.ndarray, beam_sources: np.ndarray | None,
+                           excluded: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """A keyframe's voxelised points and their normals.
+
+        With ``normals_per_source`` each source's points get normals from their own neighbours: where
+        the depth camera's field of view ends, the fused scan steps from the camera's nearer returns
+        (trays, cables) to the LIDAR's wall. That step moves with the robot, and normals fitted across
+        it would pull every later scan back towards the keyframe's position along the trench.
+        """
+        size = self.config.submap_voxel * 0.5
+        kinds = [] if beam_sources is None else [v for v in np.unique(beam_sources) if v != ScanSource.NONE.value]
+        if not self.config.normals_per_source or len(kinds) < 2:
+            kf_pts = voxel_filter(pts, size)
+            return kf_pts, scan_normals(kf_pts)
+        assert beam_sources is not None
+        parts = [voxel_filter(self._points(scan, _either(excluded, beam_sources != kind)), size) for kind in kinds]
+        return np.vstack(parts), np.vstack([scan_normals(p) for p in parts])
 
     def _points(self, scan: LaserScan, without: np.ndarray | None = None) -> np.ndarray:
         """The scan's returns in the robot frame (minus the ``without`` beams), ready for registration."""
@@ -797,12 +817,13 @@ class GraphSlamEngine:
 
     def _new_keyframe(self, scan: LaserScan, pts: np.ndarray, t: float, pose: np.ndarray,
                       odom: np.ndarray | None, result: Any, first: bool = False,
-                      dynamic: np.ndarray | None = None, sources: frozenset[int] = frozenset()) -> None:
+                      dynamic: np.ndarray | None = None, sources: frozenset[int] = frozenset(),
+                      beams: tuple[np.ndarray | None, np.ndarray | None] = (None, None)) -> None:
         cfg = self.config
         index = self.graph.add_node(pose)
         attitude = self.imu.attitude() if self.imu_active else None
-        kf_pts = voxel_filter(pts, cfg.submap_voxel * 0.5)
-        kf = Keyframe(index, len(self.scans), t, kf_pts, scan_normals(kf_pts), scan, odom, attitude,
+        kf_pts, kf_normals = self._keyframe_geometry(scan, pts, *beams)
+        kf = Keyframe(index, len(self.scans), t, kf_pts, kf_normals, scan, odom, attitude,
                       self._travelled, dynamic, sources)
         self.keyframes.append(kf)
         self._update_free_space([kf])

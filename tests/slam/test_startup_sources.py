@@ -57,21 +57,23 @@ def test_lidar_only_registration_keeps_the_distance(tmp_path: Path) -> None:
     assert abs(shortfall) < 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
-NEAREST_PIXEL = ["perception.pseudo-laser.params.slot_sampling=nearest", "perception.pseudo-laser.params.gate_sigmas=0"]
+BIASED_DEPTH = ["slam.params.normals_per_source=false", "perception.pseudo-laser.params.slot_sampling=nearest",
+                "perception.pseudo-laser.params.gate_sigmas=0"]
 
 
-def test_registered_depth_returns_from_the_nearest_pixel_shorten_the_distance(tmp_path: Path) -> None:
-    # the check above can fail: the nearest noisy pixel per slot draws far bracket arms short, so
-    # the arms seem to move with the robot and pull the registration back (1.2 % when measured)
-    shortfall, true = along_track_shortfall(tmp_path, NEAREST_PIXEL)
-    assert shortfall > 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
-
-
-def test_registered_depth_returns_sampled_on_the_slot_ray_keep_the_distance_closer(tmp_path: Path) -> None:
-    # the pseudo-laser's defaults (slot ray, nearest-surface gate): 0.6 % short when measured
+def test_registered_depth_returns_keep_the_distance(tmp_path: Path) -> None:
+    # per-source keyframe normals and the pseudo-laser's slot-ray sampling (the defaults): 0.25 % long
     shortfall, true = along_track_shortfall(tmp_path, [])
     assert true > 8.0
-    assert abs(shortfall) < 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
+    assert abs(shortfall) < 0.005 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
+
+
+def test_normals_across_the_camera_field_of_view_edge_shorten_the_distance(tmp_path: Path) -> None:
+    # the check above can fail: where the camera's view ends, the fused scan steps from the trays to
+    # the wall; normals fitted across that robot-fixed step pull each scan back towards its keyframe
+    # (1.17 % short when measured, with the nearest pixel per slot as well)
+    shortfall, true = along_track_shortfall(tmp_path, BIASED_DEPTH)
+    assert shortfall > 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
 def test_lidar_only_registration_does_not_rotate_the_map(tmp_path: Path) -> None:
@@ -94,3 +96,33 @@ def test_registering_the_new_source_at_once_is_what_rotated_it(tmp_path: Path) -
                                                   "slam.params.new_source_beams=100000"])
     assert metrics["source_keyframes"] == 0
     assert errors.max() > 0.8
+
+
+def test_keyframe_normals_are_fitted_within_each_source() -> None:
+    # The fused scan's step where the camera's view ends (depth: trays 0.42 m off the centre line,
+    # beyond it the LIDAR's wall 0.47 m off) is no surface edge: fitted per source, the normals near
+    # it stay square to the walls; fitted across it, they tilt along the trench.
+    from trenchbot.core.messages import ScanSource
+    from trenchbot.plugins.slam.engine import EngineConfig, GraphSlamEngine
+
+    from .synthetic import make_scan
+
+    ranges = np.full(720, np.nan)
+    sources = np.full(720, ScanSource.NONE.value, dtype=np.uint8)
+    scan = make_scan(0.0, ranges)
+    bearing = scan.angles
+    seen = (bearing > math.radians(10)) & (bearing < math.radians(60))
+    depth = seen & (bearing < math.radians(27))
+    ranges[depth] = 0.42 / np.sin(bearing[depth])
+    ranges[seen & ~depth] = 0.47 / np.sin(bearing[seen & ~depth])
+    sources[depth] = ScanSource.DEPTH.value
+    sources[seen & ~depth] = ScanSource.LIDAR.value
+    scan = make_scan(0.0, ranges)
+    tilt = {}
+    for per_source in (True, False):
+        engine = GraphSlamEngine(EngineConfig(normals_per_source=per_source))
+        pts, normals = engine._keyframe_geometry(scan, engine._points(scan), sources, None)
+        near_step = (pts[:, 0] > 0.7) & (pts[:, 0] < 1.05)
+        tilt[per_source] = np.abs(normals[near_step, 0]).max()
+    assert tilt[True] < 0.1
+    assert tilt[False] > 0.3

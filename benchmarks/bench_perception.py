@@ -156,14 +156,14 @@ def main() -> None:
     ctx = RuntimeContext()
     paper = PseudoLaserPaper({}, context=ctx)
     geo = PseudoLaserGeometric({}, context=ctx)
-    geo_nearest = PseudoLaserGeometric({"slot_sampling": "nearest", "gate_sigmas": 0}, context=ctx)
+    geo_ray = PseudoLaserGeometric({"slot_sampling": "ray", "gate_sigmas": 5}, context=ctx)
     fusion = ScanFusion({}, context=ctx)
-    for stage in (paper, geo, geo_nearest, fusion):
+    for stage in (paper, geo, geo_ray, fusion):
         stage.setup()
     att = AttitudeEstimate(Header(depth.header.stamp, "base_link"), Attitude(roll, pitch), 0.0)
     paper.process(att)
     geo.process(att)
-    geo_nearest.process(att)
+    geo_ray.process(att)
     pseudo = paper.convert(depth)
     layout = SlotLayout()
     mount = geo.mount.transform().as_matrix()
@@ -171,15 +171,15 @@ def main() -> None:
     lidar_slots = np.where(lidar.valid_mask, lidar.ranges, np.nan)
     pseudo_slots = pseudo.ranges.copy()
 
-    # Same answer check before timing: the numpy port (nearest pixel per slot) equals the kernel so set.
-    a = geo_nearest.convert(depth)
+    # Same answer check before timing: the numpy port of the geometric variant equals the kernel.
+    a = geo.convert(depth)
     b = geometric_numpy(depth, mount, roll, pitch, h_min, h_max, layout)
     assert np.allclose(a.ranges, b, atol=1e-4, equal_nan=True), "geometric numpy port disagrees with the kernel"
 
     rows = [
         ("pseudo-laser-paper (ours)", lambda: paper.convert(depth)),
         ("pseudo-laser-geometric (ours, numba)", lambda: geo.convert(depth)),
-        ("geometric, nearest pixel per slot (before the ray and gate)", lambda: geo_nearest.convert(depth)),
+        ("geometric, slot_sampling ray + gate_sigmas 5 (ours, option)", lambda: geo_ray.convert(depth)),
         ("geometric in plain numpy (before numba)",
          lambda: geometric_numpy(depth, mount, roll, pitch, h_min, h_max, layout)),
         ("ROS depthimage_to_laserscan, 1 row (peer)", lambda: ros_depthimage_to_laserscan(depth, 1)),
@@ -201,8 +201,8 @@ def main() -> None:
     ros100 = results["ROS depthimage_to_laserscan, 100 rows (peer)"]
     print("ratios:")
     print(f"  geometric numpy / numba                 {results['geometric in plain numpy (before numba)'] / geo_ms:6.1f}x")
-    before = results["geometric, nearest pixel per slot (before the ray and gate)"]
-    print(f"  geometric ray + gate / nearest          {geo_ms / before:6.2f}x")
+    ray = results["geometric, slot_sampling ray + gate_sigmas 5 (ours, option)"]
+    print(f"  geometric ray + gate / nearest          {ray / geo_ms:6.2f}x")
     print(f"  ROS d2l 100 rows / paper variant        {ros100 / paper_ms:6.1f}x")
     print(f"  ROS d2l 100 rows / geometric variant    {ros100 / geo_ms:6.1f}x")
     print(f"  eq. 9 Python loop / scan-fusion         {results['eq. 9 as a Python loop (peer)'] / fuse_ms:6.1f}x")

@@ -9,15 +9,20 @@ top_height + top_margin]`` are obstacles; they are binned by bearing into the 72
 the nearest planar range. Unlike the paper's fixed row band, this is exact at every distance and
 for any tilt, so it never reports the floor and never loses a low obstacle when the robot pitches.
 
-Two biases of "the nearest pixel in the slot", both measured on the simulated trench (docs/perception.md):
+"The nearest pixel in the slot" is conservative for obstacle avoidance but has two biases, both
+measured on the simulated trench (docs/perception.md); two options remove them:
 
 - A 0.5 deg slot holds two or three pixel columns of the 320-pixel camera. The nearest of them lies
   at the slot's outer edge on a wall beside the robot, but is filed at the slot's centre bearing, so
-  the wall is drawn bent inwards by up to ``range * 0.25 deg``. ``slot_sampling: ray`` (default) keeps
-  only the pixels within half a pixel of the slot's centre ray, as a laser beam would.
+  the wall is drawn bent inwards by up to ``range * 0.25 deg``. ``slot_sampling: ray`` keeps only the
+  pixels within half a pixel of the slot's centre ray, as a laser beam would.
 - The nearest of a slot's tens of noisy pixels (rows at different heights on the same surface) lies
   about two sigma short. With ``gate_sigmas`` > 0 the slot's range is the mean of the pixels within
   that many sigma of the nearest, with sigma from the camera's axial noise model ``depth_sigma``.
+
+Both stay off by default: with them, obstacles read up to half a slot narrower and a few millimetres
+farther, and in Table 2 the traditional fusion's DWA drove up beside a box and stuck there in 3 of 25
+30 m missions (none with the defaults).
 
 The per-pixel loop is a numba kernel (two passes over the image).
 """
@@ -135,16 +140,17 @@ class PseudoLaserGeometric(PseudoLaserBase):
 
     class Config(PseudoLaserConfig):
         slot_sampling: Literal["nearest", "ray"] = Field(
-            "ray",
-            description="ray: a slot keeps the nearest of the pixels on its centre ray (within half a pixel), "
-            "like a laser beam; nearest: the nearest pixel anywhere in the slot (biased toward the slot's edge)",
+            "nearest",
+            description="nearest: the nearest pixel anywhere in the slot (conservative for obstacles, biased "
+            "toward the slot's edge); ray: the nearest of the pixels on the slot's centre ray (within half a "
+            "pixel), like a laser beam",
         )
         depth_sigma: tuple[float, float] = Field(
             (0.0012, 0.0019), description="axial depth noise sigma(z) = a + b (z - 0.4)^2 in m, the Astra's [a, b]"
         )
         gate_sigmas: float = Field(
-            5.0, ge=0, description="a slot's range is the mean of its pixels within this many sigma of the nearest "
-            "(0 = the nearest pixel, biased short by about two sigma)",
+            0.0, ge=0, description="a slot's range is the mean of its pixels within this many sigma of the nearest "
+            "(0 = the nearest pixel: conservative for obstacles, biased short by about two sigma)",
         )
 
     config: Config

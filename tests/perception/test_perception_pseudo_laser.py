@@ -173,9 +173,9 @@ def test_variants_agree_on_flat_ground() -> None:
     )
     image = render_depth(scene)
     a = make(PseudoLaserPaper).convert(image)
-    # Eq. 4 files each column's nearest point into a slot; the geometric variant does the same with
-    # ``slot_sampling: nearest`` (its default samples the slot's centre ray instead: tested below).
-    b = make(PseudoLaserGeometric, {"slot_sampling": "nearest", "gate_sigmas": 0}).convert(image)
+    # Eq. 4 files each column's nearest point into a slot; so does the geometric variant by default
+    # (``slot_sampling: nearest``, ``gate_sigmas: 0``; the other settings are tested below).
+    b = make(PseudoLaserGeometric).convert(image)
     # Eq. 4 keeps one point per image column; seen from base_link (22 cm behind the camera) a
     # column's farther points can fall in another slot, so at most a slot or two at an occlusion
     # edge may differ in validity. Everywhere else the two agree within a centimetre.
@@ -370,7 +370,7 @@ def test_the_range_gate_removes_the_nearest_noisy_pixel_bias() -> None:
     sigma = a + b * 1.1**2
     errors = {}
     for gate in (0.0, 5.0):
-        scan = make(PseudoLaserGeometric, {"gate_sigmas": gate, "depth_sigma": [a, b]}).convert(image)
+        scan = make(PseudoLaserGeometric, {"slot_sampling": "ray", "gate_sigmas": gate, "depth_sigma": [a, b]}).convert(image)
         ok = scan.valid_mask & (np.abs(scan.angles) < math.radians(20))
         errors[gate] = scan.ranges[ok] - 1.5 / np.cos(scan.angles[ok])
     assert errors[0.0].mean() < -1.8 * sigma

@@ -57,23 +57,20 @@ def test_lidar_only_registration_keeps_the_distance(tmp_path: Path) -> None:
     assert abs(shortfall) < 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
-BIASED_DEPTH = ["slam.params.normals_per_source=false", "perception.pseudo-laser.params.slot_sampling=nearest",
-                "perception.pseudo-laser.params.gate_sigmas=0"]
-
-
 def test_registered_depth_returns_keep_the_distance(tmp_path: Path) -> None:
-    # per-source keyframe normals and the pseudo-laser's slot-ray sampling (the defaults): 0.25 % long
+    # keyframe normals fitted per source (the default): 0.72 % short when measured, with bench-nav's
+    # slip scale from two samples (0.29 % long without it: the slip's 2.1 % then goes uncorrected)
     shortfall, true = along_track_shortfall(tmp_path, [])
     assert true > 8.0
-    assert abs(shortfall) < 0.005 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
+    assert abs(shortfall) < 0.009 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
 def test_normals_across_the_camera_field_of_view_edge_shorten_the_distance(tmp_path: Path) -> None:
     # the check above can fail: where the camera's view ends, the fused scan steps from the trays to
     # the wall; normals fitted across that robot-fixed step pull each scan back towards its keyframe
-    # (1.17 % short when measured, with the nearest pixel per slot as well)
-    shortfall, true = along_track_shortfall(tmp_path, BIASED_DEPTH)
-    assert shortfall > 0.008 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
+    # (1.71 % short when measured)
+    shortfall, true = along_track_shortfall(tmp_path, ["slam.params.normals_per_source=false"])
+    assert shortfall > 0.012 * true, f"SLAM {shortfall:.3f} m short over {true:.2f} m"
 
 
 def test_lidar_only_registration_does_not_rotate_the_map(tmp_path: Path) -> None:

@@ -70,8 +70,10 @@ def _project_and_bin(
 ) -> int:  # pragma: no cover - compiled
     kept = 0
     rows, cols = depth.shape
-    pixel_slot = np.full(rows * cols, -1, dtype=np.int64)
-    pixel_range = np.empty(rows * cols, dtype=np.float64)
+    gate = gate_sigmas > 0.0
+    buffer_len = rows * cols if gate else 0  # the gate's second pass needs each pixel's slot and range
+    pixel_slot = np.full(buffer_len, -1, dtype=np.int64)
+    pixel_range = np.empty(buffer_len, dtype=np.float64)
     r00, r01, r02 = rotation[0, 0], rotation[0, 1], rotation[0, 2]
     r10, r11, r12 = rotation[1, 0], rotation[1, 1], rotation[1, 2]
     r20, r21, r22 = rotation[2, 0], rotation[2, 1], rotation[2, 2]
@@ -90,27 +92,29 @@ def _project_and_bin(
             px = r00 * xo + r01 * yo + r02 * z + tx
             py = r10 * xo + r11 * yo + r12 * z + ty
             rng = math.sqrt(px * px + py * py)
-            slot = (math.atan2(py, px) - angle_min) / increment
+            bearing = math.atan2(py, px)
+            slot = (bearing - angle_min) / increment
             nearest = math.floor(slot + 0.5)
             if ray_window > 0.0:
                 # keep only the pixel(s) whose bearing lies within ray_window pixel pitches of the slot's ray
                 xn = xo + z / fx
                 pitch = abs(math.atan2(r10 * xn + r11 * yo + r12 * z + ty, r00 * xn + r01 * yo + r02 * z + tx)
-                            - math.atan2(py, px)) / increment
+                            - bearing) / increment
                 if abs(slot - nearest) > ray_window * pitch:
                     continue
             idx = nearest % count
             if not (out[idx] <= rng):
                 out[idx] = rng
-            pixel_slot[r * cols + c] = idx
-            pixel_range[r * cols + c] = rng
+            if gate:
+                pixel_slot[r * cols + c] = idx
+                pixel_range[r * cols + c] = rng
             kept += 1
-    if gate_sigmas > 0.0:
+    if gate:
         # The nearest of many noisy pixels lies about two sigma short of the surface; average the
         # pixels within gate_sigmas sigma(range) of that minimum instead (the nearest surface).
         total = np.zeros(count)
         weight = np.zeros(count)
-        for k in range(rows * cols):
+        for k in range(buffer_len):
             idx = pixel_slot[k]
             if idx < 0:
                 continue

@@ -154,9 +154,9 @@ class EngineConfig(PluginConfig):
     dynamic_resolution: float = Field(0.1, gt=0, description="cell size of the free-space grid (m)")
     registration_sources: Literal["all", "lidar"] = Field(
         "all", description="which returns of a fused scan are registered (and make the keyframes' submap points): "
-        "'all', or 'lidar': the depth camera's go into the occupancy map only (registered, they shorten the "
-        "motion along a straight trench by up to 1.6 %, for reasons not yet established; without them the "
-        "wheels' 2 % slip goes uncorrected along the featureless middle: docs/slam.md)")
+        "'all', or 'lidar': the depth camera's go into the occupancy map only (without them the wheels' 2 % "
+        "slip goes uncorrected along the featureless middle of a straight trench; their along-track pull came "
+        "from normals fitted across sources, see normals_per_source: docs/slam.md)")
     new_source_beams: int = Field(
         10, ge=1, description="a source (LIDAR, depth) with at least this many returns that the keyframe has "
         "none of is left out of the registration, and the scan, if it registers, becomes a keyframe")

@@ -157,13 +157,15 @@ def main() -> None:
     paper = PseudoLaserPaper({}, context=ctx)
     geo = PseudoLaserGeometric({}, context=ctx)
     geo_ray = PseudoLaserGeometric({"slot_sampling": "ray", "gate_sigmas": 5}, context=ctx)
+    geo_both = PseudoLaserGeometric({"registration_scan": True}, context=ctx)
     fusion = ScanFusion({}, context=ctx)
-    for stage in (paper, geo, geo_ray, fusion):
+    for stage in (paper, geo, geo_ray, geo_both, fusion):
         stage.setup()
     att = AttitudeEstimate(Header(depth.header.stamp, "base_link"), Attitude(roll, pitch), 0.0)
     paper.process(att)
     geo.process(att)
     geo_ray.process(att)
+    geo_both.process(att)
     pseudo = paper.convert(depth)
     layout = SlotLayout()
     mount = geo.mount.transform().as_matrix()
@@ -175,11 +177,15 @@ def main() -> None:
     a = geo.convert(depth)
     b = geometric_numpy(depth, mount, roll, pitch, h_min, h_max, layout)
     assert np.allclose(a.ranges, b, atol=1e-4, equal_nan=True), "geometric numpy port disagrees with the kernel"
+    obstacle_scan, registration_scan = geo_both.process(depth)
+    assert np.array_equal(obstacle_scan.ranges, a.ranges, equal_nan=True), "registration_scan changed the obstacle scan"
+    assert np.array_equal(registration_scan.ranges, geo_ray.convert(depth).ranges, equal_nan=True)
 
     rows = [
         ("pseudo-laser-paper (ours)", lambda: paper.convert(depth)),
         ("pseudo-laser-geometric (ours, numba)", lambda: geo.convert(depth)),
         ("geometric, slot_sampling ray + gate_sigmas 5 (ours, option)", lambda: geo_ray.convert(depth)),
+        ("geometric, registration_scan: nearest + ray/gate (ours, option)", lambda: geo_both.process(depth)),
         ("geometric in plain numpy (before numba)",
          lambda: geometric_numpy(depth, mount, roll, pitch, h_min, h_max, layout)),
         ("ROS depthimage_to_laserscan, 1 row (peer)", lambda: ros_depthimage_to_laserscan(depth, 1)),
@@ -203,6 +209,8 @@ def main() -> None:
     print(f"  geometric numpy / numba                 {results['geometric in plain numpy (before numba)'] / geo_ms:6.1f}x")
     ray = results["geometric, slot_sampling ray + gate_sigmas 5 (ours, option)"]
     print(f"  geometric ray + gate / nearest          {ray / geo_ms:6.2f}x")
+    both = results["geometric, registration_scan: nearest + ray/gate (ours, option)"]
+    print(f"  geometric with registration scan / nearest {both / geo_ms:6.2f}x")
     print(f"  ROS d2l 100 rows / paper variant        {ros100 / paper_ms:6.1f}x")
     print(f"  ROS d2l 100 rows / geometric variant    {ros100 / geo_ms:6.1f}x")
     print(f"  eq. 9 Python loop / scan-fusion         {results['eq. 9 as a Python loop (peer)'] / fuse_ms:6.1f}x")

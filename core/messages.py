@@ -183,6 +183,10 @@ class LaserScan:
         return np.column_stack((r * np.cos(a), r * np.sin(a)))
 
 
+#: appended to a pseudo-laser's frame id for its registration scan (sharper ranges for SLAM, not for obstacles)
+REGISTRATION_SUFFIX = "_registration"
+
+
 class ScanSource(Enum):
     """Where a slot of a fused scan came from."""
 
@@ -197,9 +201,16 @@ class FusedScan:
 
     scan: LaserScan
     source: npt.NDArray[np.uint8]  # ScanSource values per slot
+    #: the same LIDAR slots fused with the depth camera's registration scan (ray-sampled, gated: sharper
+    #: than the obstacle scan's nearest pixel), where the pseudo-laser makes one; SLAM registers this
+    registration: FusedScan | None = None
 
     def count(self, source: ScanSource) -> int:
         return int(np.count_nonzero(self.source == source.value))
+
+    def for_registration(self) -> FusedScan:
+        """The scan SLAM should register: the registration fusion where there is one, else this scan."""
+        return self.registration if self.registration is not None else self
 
 
 @dataclass(slots=True, frozen=True)

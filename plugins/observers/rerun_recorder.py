@@ -23,6 +23,7 @@ from pydantic import Field
 from trenchbot.core.errors import PluginError
 from trenchbot.core.kinds import Observer, RunInfo
 from trenchbot.core.messages import (
+    REGISTRATION_SUFFIX,
     AttitudeEstimate,
     DepthImage,
     FusedScan,
@@ -109,7 +110,10 @@ class RerunRecorder(Observer):
             self._log_map_scan(xy[ok])
         elif isinstance(message, LaserScan):
             xy = _scan_xy(message)
-            rec.log(f"robot/scan/{source}", rr.Points2D(xy, radii=0.01))
+            entity = f"robot/scan/{source}"
+            if message.header.frame_id.endswith(REGISTRATION_SUFFIX):
+                entity += "/registration"  # a pseudo-laser's second scan, beside its obstacle scan
+            rec.log(entity, rr.Points2D(xy, radii=0.01))
             if message.header.frame_id == "laser":
                 self._log_map_scan(xy)
         elif isinstance(message, PoseStamped):

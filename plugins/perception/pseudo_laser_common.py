@@ -6,7 +6,8 @@ one 720-slot ``LaserScan`` per depth frame in the frame :data:`PSEUDO_FRAME` (``
 planar ranges from the ``base_link`` origin, bearing counter-clockwise from the robot's heading,
 slot ``i`` at ``-pi + i * 0.5 deg`` (:mod:`.scan_layout`). The distinct frame id is how
 ``scan-fusion`` tells a pseudo scan from the LIDAR's ``laser`` scans. Slots the camera does not see
-hold ``nan``.
+hold ``nan``. A variant may emit a second scan per frame, for SLAM registration, in the frame id
+with :data:`REGISTRATION_SUFFIX` appended.
 """
 
 from __future__ import annotations
@@ -19,7 +20,14 @@ import numpy as np
 from pydantic import Field
 from trenchbot.core.errors import PerceptionError
 from trenchbot.core.kinds import Perception
-from trenchbot.core.messages import AttitudeEstimate, DepthImage, Header, LaserScan, Message
+from trenchbot.core.messages import (
+    REGISTRATION_SUFFIX,
+    AttitudeEstimate,
+    DepthImage,
+    Header,
+    LaserScan,
+    Message,
+)
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.perception.scan_layout import SlotLayout
 
@@ -69,6 +77,7 @@ class PseudoLaserBase(Perception):
             )
         self.layout = SlotLayout(c.slots, -math.pi, 2.0 * math.pi / c.slots)
         self.attitude: AttitudeEstimate | None = None
+        self.registration_ranges: np.ndarray | None = None  # set by ranges_from_depth where a variant makes them
         self.frames = 0
         self.frames_with_attitude = 0
         self.last_time_ms = 0.0
@@ -80,7 +89,15 @@ class PseudoLaserBase(Perception):
             self.attitude = message
             return []
         if isinstance(message, DepthImage):
-            return [self.convert(message)]
+            scan = self.convert(message)
+            if self.registration_ranges is None:
+                return [scan]
+            registration = self.layout.empty_scan(
+                Header(scan.header.stamp, scan.header.frame_id + REGISTRATION_SUFFIX),
+                range_min=scan.range_min, range_max=scan.range_max,
+            )
+            registration.ranges = self.registration_ranges
+            return [scan, registration]
         return []
 
     def live_roll_pitch(self, stamp: float) -> tuple[float, float]:

@@ -22,9 +22,12 @@ measured on the simulated trench (docs/perception.md); two options remove them:
 
 Both stay off by default: with them, obstacles read up to half a slot narrower and a few millimetres
 farther, and in Table 2 the traditional fusion's DWA drove up beside a box and stuck there in 3 of 25
-30 m missions (none with the defaults).
+30 m missions (none with the defaults). ``registration_scan`` (on by default) gives SLAM a second
+pseudo scan with both, from the same pass over the image, while obstacle avoidance keeps the nearest
+pixel: over ten 30 m Table 2 missions the SLAM's along-track error at the goal fell from 0.110 to
+0.061 m (mean abs).
 
-The per-pixel loop is a numba kernel (two passes over the image).
+The per-pixel loop is a numba kernel (one pass over the image, and one over the kept pixels per gate).
 """
 
 from __future__ import annotations
@@ -67,13 +70,20 @@ def _project_and_bin(
     sigma_b: float,
     gate_sigmas: float,
     out: npt.NDArray[np.float32],
+    reg_gate_sigmas: float,
+    reg_out: npt.NDArray[np.float32],
 ) -> int:  # pragma: no cover - compiled
     kept = 0
     rows, cols = depth.shape
     gate = gate_sigmas > 0.0
+    registration = reg_out.size > 0  # a second, ray-sampled set of slots (gated by reg_gate_sigmas)
+    reg_gate = registration and reg_gate_sigmas > 0.0
     buffer_len = rows * cols if gate else 0  # the gate's second pass needs each pixel's slot and range
     pixel_slot = np.full(buffer_len, -1, dtype=np.int64)
     pixel_range = np.empty(buffer_len, dtype=np.float64)
+    reg_len = rows * cols if reg_gate else 0
+    reg_slot = np.full(reg_len, -1, dtype=np.int64)
+    reg_range = np.empty(reg_len, dtype=np.float64)
     r00, r01, r02 = rotation[0, 0], rotation[0, 1], rotation[0, 2]
     r10, r11, r12 = rotation[1, 0], rotation[1, 1], rotation[1, 2]
     r20, r21, r22 = rotation[2, 0], rotation[2, 1], rotation[2, 2]
@@ -95,14 +105,22 @@ def _project_and_bin(
             bearing = math.atan2(py, px)
             slot = (bearing - angle_min) / increment
             nearest = math.floor(slot + 0.5)
-            if ray_window > 0.0:
-                # keep only the pixel(s) whose bearing lies within ray_window pixel pitches of the slot's ray
+            idx = nearest % count
+            on_ray = True
+            if ray_window > 0.0 or registration:
+                # is the pixel's bearing within half a pixel pitch of the slot's centre ray?
                 xn = xo + z / fx
                 pitch = abs(math.atan2(r10 * xn + r11 * yo + r12 * z + ty, r00 * xn + r01 * yo + r02 * z + tx)
                             - bearing) / increment
-                if abs(slot - nearest) > ray_window * pitch:
+                on_ray = abs(slot - nearest) <= 0.5 * pitch
+                if registration and on_ray:
+                    if not (reg_out[idx] <= rng):
+                        reg_out[idx] = rng
+                    if reg_gate:
+                        reg_slot[r * cols + c] = idx
+                        reg_range[r * cols + c] = rng
+                if ray_window > 0.0 and abs(slot - nearest) > ray_window * pitch:
                     continue
-            idx = nearest % count
             if not (out[idx] <= rng):
                 out[idx] = rng
             if gate:
@@ -110,23 +128,38 @@ def _project_and_bin(
                 pixel_range[r * cols + c] = rng
             kept += 1
     if gate:
-        # The nearest of many noisy pixels lies about two sigma short of the surface; average the
-        # pixels within gate_sigmas sigma(range) of that minimum instead (the nearest surface).
-        total = np.zeros(count)
-        weight = np.zeros(count)
-        for k in range(buffer_len):
-            idx = pixel_slot[k]
-            if idx < 0:
-                continue
-            near = out[idx]
-            offset = near - 0.4
-            if pixel_range[k] <= near + gate_sigmas * (sigma_a + sigma_b * offset * offset):
-                total[idx] += pixel_range[k]
-                weight[idx] += 1.0
-        for idx in range(count):
-            if weight[idx] > 0.0:
-                out[idx] = total[idx] / weight[idx]
+        _gate_slots(out, pixel_slot, pixel_range, gate_sigmas, sigma_a, sigma_b)
+    if reg_gate:
+        _gate_slots(reg_out, reg_slot, reg_range, reg_gate_sigmas, sigma_a, sigma_b)
     return kept
+
+
+@numba.njit(cache=True, nogil=True)
+def _gate_slots(
+    out: npt.NDArray[np.float32],
+    pixel_slot: npt.NDArray[np.int64],
+    pixel_range: FloatArray,
+    gate_sigmas: float,
+    sigma_a: float,
+    sigma_b: float,
+) -> None:  # pragma: no cover - compiled
+    # The nearest of many noisy pixels lies about two sigma short of the surface; average the
+    # pixels within gate_sigmas sigma(range) of that minimum instead (the nearest surface).
+    count = out.size
+    total = np.zeros(count)
+    weight = np.zeros(count)
+    for k in range(pixel_slot.size):
+        idx = pixel_slot[k]
+        if idx < 0:
+            continue
+        near = out[idx]
+        offset = near - 0.4
+        if pixel_range[k] <= near + gate_sigmas * (sigma_a + sigma_b * offset * offset):
+            total[idx] += pixel_range[k]
+            weight[idx] += 1.0
+    for idx in range(count):
+        if weight[idx] > 0.0:
+            out[idx] = total[idx] / weight[idx]
 
 
 def level_from_optical(mount_transform_matrix: FloatArray, roll: float, pitch: float) -> tuple[FloatArray, FloatArray]:
@@ -156,6 +189,14 @@ class PseudoLaserGeometric(PseudoLaserBase):
             0.0, ge=0, description="a slot's range is the mean of its pixels within this many sigma of the nearest "
             "(0 = the nearest pixel: conservative for obstacles, biased short by about two sigma)",
         )
+        registration_scan: bool = Field(
+            True, description="also emit a pseudo scan for SLAM registration (frame id + '_registration'): "
+            "ray-sampled and gated by registration_gate_sigmas, while the obstacle scan keeps slot_sampling and "
+            "gate_sigmas; scan-fusion fuses both and SLAM registers the registration one",
+        )
+        registration_gate_sigmas: float = Field(
+            5.0, ge=0, description="gate_sigmas of the registration scan (0 = the nearest pixel on the ray)"
+        )
 
     config: Config
 
@@ -168,6 +209,7 @@ class PseudoLaserGeometric(PseudoLaserBase):
         k = image.intrinsics
         rotation, translation = level_from_optical(self._mount_matrix, roll, pitch)
         out = np.full(self.layout.count, np.nan, dtype=np.float32)
+        registration = np.full(self.layout.count if self.config.registration_scan else 0, np.nan, dtype=np.float32)
         depth = np.ascontiguousarray(image.depth, dtype=np.float32)
         self.last_kept = _project_and_bin(
             depth, float(k.fx), float(k.fy), float(k.cx), float(k.cy), rotation, translation,
@@ -176,7 +218,9 @@ class PseudoLaserGeometric(PseudoLaserBase):
             float(self.layout.angle_min), float(self.layout.increment), int(self.layout.count),
             0.5 if self.config.slot_sampling == "ray" else 0.0,
             float(self.config.depth_sigma[0]), float(self.config.depth_sigma[1]), float(self.config.gate_sigmas), out,
+            float(self.config.registration_gate_sigmas), registration,
         )
+        self.registration_ranges = registration if self.config.registration_scan else None
         return out
 
 

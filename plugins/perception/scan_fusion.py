@@ -20,6 +20,10 @@ newer than the LIDAR scan are used within the same limit (the runtime may read t
 
 Which messages are which is told by ``header.frame_id``: ``lidar_frame`` (``laser``; set it to
 ``laser_deskewed`` behind ``lidar-deskew``) and ``pseudo_frame`` (``base_link_depth``).
+
+Where the pseudo-laser also emits a registration scan (``pseudo_frame`` + ``_registration``, same
+stamp as the pseudo scan in use), the LIDAR scan is fused with it too, and the result rides along
+as ``FusedScan.registration``: SLAM registers it, obstacle avoidance keeps the main fusion.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import numpy.typing as npt
 from pydantic import Field
 from trenchbot.core.errors import PerceptionError
 from trenchbot.core.kinds import Perception
-from trenchbot.core.messages import FusedScan, Header, LaserScan, Message, ScanSource
+from trenchbot.core.messages import REGISTRATION_SUFFIX, FusedScan, Header, LaserScan, Message, ScanSource
 from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.perception.pseudo_laser_common import PSEUDO_FRAME
 from trenchbot.plugins.perception.scan_layout import SlotLayout, bin_min_range, scan_to_base_points
@@ -85,6 +89,7 @@ class ScanFusion(Perception):
         mount = self.context.robot.mount(self.config.lidar)
         self.lidar_xy_yaw = (mount.x, mount.y, math.radians(mount.yaw_deg))
         self.pseudo: LaserScan | None = None
+        self.pseudo_registration: LaserScan | None = None
         self.counters = {
             "scans": 0,
             "fused_with_depth": 0,
@@ -103,10 +108,16 @@ class ScanFusion(Perception):
         if frame == self.config.pseudo_frame:
             self.pseudo = message
             return []
+        if frame == self.config.pseudo_frame + REGISTRATION_SUFFIX:
+            self.pseudo_registration = message
+            return []
         if frame != self.config.lidar_frame:
             self.counters["ignored_scans"] += 1
             return []
         fused = self.fuse(message, self.pseudo)
+        registration = self.pseudo_registration
+        if registration is not None and self.pseudo is not None and registration.header.stamp == self.pseudo.header.stamp:
+            fused.registration = self.fuse(message, registration, count=False)
         self.last = fused
         return [fused]
 
@@ -130,24 +141,26 @@ class ScanFusion(Perception):
         px, py = scan_to_base_points(pseudo, 0.0, 0.0, 0.0)
         return bin_min_range(px, py, layout)
 
-    def fuse(self, lidar: LaserScan, pseudo: LaserScan | None) -> FusedScan:
+    def fuse(self, lidar: LaserScan, pseudo: LaserScan | None, *, count: bool = True) -> FusedScan:
+        """Eq. 9 on one LIDAR scan and a pseudo scan; ``count`` False leaves the counters alone."""
         c = self.config
-        self.counters["scans"] += 1
+        counters = self.counters if count else dict.fromkeys(self.counters, 0)
+        counters["scans"] += 1
         layout, lidar_ranges, in_order = self.lidar_in_base(lidar)
         use_pseudo = pseudo is not None and abs(lidar.header.stamp - pseudo.header.stamp) <= c.max_pseudo_age_s
         if pseudo is None:
-            self.counters["no_pseudo"] += 1
+            counters["no_pseudo"] += 1
         elif not use_pseudo:
-            self.counters["stale_pseudo"] += 1
+            counters["stale_pseudo"] += 1
         if use_pseudo:
             assert pseudo is not None
             depth = self.pseudo_slots(pseudo, layout)
             ranges, source = fuse_slots(lidar_ranges, depth, c.margin, c.fill_invalid)
-            self.counters["fused_with_depth"] += 1
+            counters["fused_with_depth"] += 1
             lid_ok = np.isfinite(lidar_ranges)
             from_depth = source == ScanSource.DEPTH.value
-            self.counters["depth_nearer"] += int(np.count_nonzero(from_depth & lid_ok))
-            self.counters["depth_filled"] += int(np.count_nonzero(from_depth & ~lid_ok))
+            counters["depth_nearer"] += int(np.count_nonzero(from_depth & lid_ok))
+            counters["depth_filled"] += int(np.count_nonzero(from_depth & ~lid_ok))
             range_max = max(lidar.range_max, pseudo.range_max)
         else:
             ranges = lidar_ranges

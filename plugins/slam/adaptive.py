@@ -45,6 +45,8 @@ class _GraphSlam(Slam):
         self.rejected_scans = 0
 
     def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped:
+        if isinstance(scan, FusedScan):
+            scan = scan.for_registration()
         laser = scan.scan if isinstance(scan, FusedScan) else scan
         pose = self.engine.add_scan(laser, scan.source if isinstance(scan, FusedScan) else None)
         stamped = PoseStamped(Header(laser.header.stamp, "map"), to_pose(pose))

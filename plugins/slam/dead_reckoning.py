@@ -51,7 +51,7 @@ class DeadReckoning(Slam):
         return self._origin.between(self._odom.pose)
 
     def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped:
-        laser = scan.scan if isinstance(scan, FusedScan) else scan
+        laser = scan.for_registration().scan if isinstance(scan, FusedScan) else scan
         pose = PoseStamped(Header(laser.header.stamp, "map"), self.current())
         if len(self._trajectory) % self.config.map_every == 0:
             sensor = pose.pose.compose(Pose2D(self._lidar.x, self._lidar.y, self._lidar.attitude.yaw))

@@ -97,7 +97,7 @@ class KissIcpSlam(Slam):
             self._odom_now = np.array([p.x, p.y, p.yaw])
 
     def add_scan(self, scan: LaserScan | FusedScan) -> PoseStamped:
-        laser = scan.scan if isinstance(scan, FusedScan) else scan
+        laser = scan.for_registration().scan if isinstance(scan, FusedScan) else scan
         pts2 = scan_points(laser, min_range=self.config.min_range, max_range=self.config.max_range)
         if np.any(self._lidar):
             c, s = math.cos(self._lidar[2]), math.sin(self._lidar[2])

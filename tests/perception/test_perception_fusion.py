@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from perception_scenes import Cable, Scene, cable_range_at_bearing, render_depth
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import PerceptionError
-from trenchbot.core.messages import FusedScan, Header, LaserScan, ScanSource
+from trenchbot.core.messages import REGISTRATION_SUFFIX, FusedScan, Header, LaserScan, ScanSource
 from trenchbot.core.profile import Mount, RobotSpec
 from trenchbot.plugins.perception.pseudo_laser_common import PSEUDO_FRAME
 from trenchbot.plugins.perception.pseudo_laser_paper import PseudoLaserPaper
@@ -72,6 +72,28 @@ def test_plugin_fuses_latest_pseudo_scan_and_counts() -> None:
     assert fused.scan.time_increment == pytest.approx(1e-4)
     stats = stage.stats()
     assert stats["depth_nearer"] == 1 and stats["depth_filled"] == 1 and stats["fused_with_depth"] == 1
+
+
+def test_a_registration_pseudo_scan_rides_along_as_its_own_fusion() -> None:
+    stage = make()
+    lidar = np.full(720, 3.0, dtype=np.float32)
+    pseudo = np.full(720, np.nan, dtype=np.float32)
+    pseudo[360], pseudo[361] = 1.0, 1.0  # the obstacle scan: the nearest pixels
+    sharp = np.full(720, np.nan, dtype=np.float32)
+    sharp[360] = 1.01  # the registration scan: a centimetre farther, one slot narrower
+    assert stage.process(scan(pseudo, 0.95, PSEUDO_FRAME, range_min=0.0)) == []
+    assert stage.process(scan(sharp, 0.95, PSEUDO_FRAME + REGISTRATION_SUFFIX, range_min=0.0)) == []
+    (fused,) = stage.process(scan(lidar, 1.0))
+    assert fused.scan.ranges[360] == pytest.approx(1.0) and fused.count(ScanSource.DEPTH) == 2
+    reg = fused.registration
+    assert reg is not None and fused.for_registration() is reg
+    assert reg.scan.ranges[360] == pytest.approx(1.01) and reg.scan.ranges[361] == pytest.approx(3.0)
+    assert reg.count(ScanSource.DEPTH) == 1 and reg.scan.header == fused.scan.header
+    assert stage.stats()["scans"] == 1 and stage.stats()["depth_nearer"] == 2  # counted once, for the main fusion
+    # a registration scan of another depth frame than the obstacle scan in use is not fused
+    stage.process(scan(pseudo, 1.05, PSEUDO_FRAME, range_min=0.0))
+    (fused,) = stage.process(scan(lidar, 1.1))
+    assert fused.registration is None and fused.for_registration() is fused
 
 
 def test_stale_or_missing_pseudo_scans_are_not_used() -> None:

@@ -279,11 +279,11 @@ def test_attitude_messages_drive_the_live_pitch_and_expire() -> None:
     pitch = math.radians(6.0)
     floor = render_depth(Scene(), pitch=pitch, stamp=1.0)
     assert stage.process(AttitudeEstimate(Header(0.99, "base_link"), Attitude(0.0, pitch, 0.0), 0.0)) == []
-    (scan,) = stage.process(floor)
+    scan, _registration = stage.process(floor)
     assert not scan.valid_mask.any()
     assert stage.frames_with_attitude == 1
     stale = render_depth(Scene(), pitch=pitch, stamp=5.0)
-    (scan,) = stage.process(stale)  # attitude 4 s old: level assumed
+    scan, _registration = stage.process(stale)  # attitude 4 s old: level assumed
     assert scan.valid_mask.any()
     off = make(PseudoLaserGeometric, {"use_attitude": False})
     off.process(AttitudeEstimate(Header(0.99, "base_link"), Attitude(0.0, pitch, 0.0), 0.0))
@@ -375,3 +375,27 @@ def test_the_range_gate_removes_the_nearest_noisy_pixel_bias() -> None:
         errors[gate] = scan.ranges[ok] - 1.5 / np.cos(scan.angles[ok])
     assert errors[0.0].mean() < -1.8 * sigma
     assert abs(errors[5.0].mean()) < 0.2 * sigma
+
+
+def test_registration_scan_is_ray_and_gate_while_the_obstacle_scan_keeps_the_nearest_pixel() -> None:
+    # One pass gives both: the obstacle scan exactly as without the option, and a second scan, in
+    # its own frame, exactly the ray-sampled gated one (the same noisy wall as above, plus the
+    # grazing side wall where ray and nearest differ most).
+    clean = render_depth(Scene(boxes=[Box((1.5, -1.0, 0.0), (1.8, 1.0, 1.0)),
+                                      Box((0.5, SIDE_WALL_Y, 0.0), (6.0, 0.6, 1.0))], floor=False))
+    rng = np.random.default_rng(3)
+    z = clean.depth.astype(np.float64)
+    noisy = (z + rng.standard_normal(z.shape) * (0.0012 + 0.0019 * (z - 0.4) ** 2)).astype(np.float32)
+    image = DepthImage(clean.header, noisy, clean.intrinsics, clean.range_min, clean.range_max)
+    plain = make(PseudoLaserGeometric, {"registration_scan": False}).convert(image)
+    sharp = make(PseudoLaserGeometric, {"slot_sampling": "ray", "gate_sigmas": 5.0}).convert(image)
+    both = make(PseudoLaserGeometric)  # registration_scan: true, the default
+    out = both.process(image)
+    assert [s.header.frame_id for s in out] == [PSEUDO_FRAME, PSEUDO_FRAME + "_registration"]
+    np.testing.assert_array_equal(out[0].ranges, plain.ranges)
+    np.testing.assert_array_equal(out[1].ranges, sharp.ranges)
+    assert out[1].header.stamp == out[0].header.stamp
+    differs = np.isfinite(plain.ranges) & (np.abs(plain.ranges - sharp.ranges) > 1e-4)
+    assert differs.sum() > 50  # the two really are different scans
+    # without the option there is one scan per frame
+    assert len(make(PseudoLaserGeometric, {"registration_scan": False}).process(image)) == 1

@@ -51,8 +51,9 @@ def fuse(snap, pseudo_cls):
     fusion.setup()
     att = AttitudeEstimate(Header(snap.scan.header.stamp, "base_link"), Attitude(snap.pose.roll, snap.pose.pitch), 0.0)
     pseudo.process(att)
-    (pscan,) = pseudo.process(snap.depth)
-    fusion.process(pscan)
+    pscan, *registration = pseudo.process(snap.depth)  # the geometric variant adds its registration scan
+    for scan in (pscan, *registration):
+        fusion.process(scan)
     (fused,) = fusion.process(snap.scan)
     return pscan, fused
 

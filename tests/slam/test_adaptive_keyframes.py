@@ -11,7 +11,7 @@ from trenchbot.core.messages import ImuSample, LaserScan, Pose2D, WheelOdometry
 from trenchbot.plugins.slam.adaptive import AdaptiveSlam, FixedKeyframeSlam
 from trenchbot.plugins.slam.kiss_icp_slam import KissIcpSlam
 
-from .synthetic import corridor_segments, drive, room_segments
+from .synthetic import corridor_segments, drive, make_scan, room_segments
 
 
 def _feed(slam, messages) -> None:
@@ -207,3 +207,34 @@ def test_a_person_walking_down_the_trench_does_not_drag_the_pose() -> None:
     x, dynamic = ends[-2.0]
     assert abs(x - travelled) < 0.05 and dynamic > 500
     assert abs(ends[None][0] - travelled) > 0.2  # registered, the person drags the pose
+
+
+@pytest.mark.parametrize("cls", [AdaptiveSlam, FixedKeyframeSlam, KissIcpSlam])
+def test_slam_registers_a_fused_scans_registration_fusion(cls, monkeypatch) -> None:
+    # FusedScan.registration (the depth camera's ray-sampled, gated ranges) is what SLAM registers;
+    # the obstacle fusion beside it (nearest pixels) is for obstacle avoidance only
+    from trenchbot.core.messages import FusedScan, ScanSource
+
+    ranges = np.full(360, 2.0, dtype=np.float32)
+    main = make_scan(0.1, ranges)
+    sharp = make_scan(0.1, ranges + 0.01)
+    source = np.full(360, ScanSource.LIDAR.value, dtype=np.uint8)
+    slam = _make(cls)
+    seen = []
+    if cls is KissIcpSlam:
+        from trenchbot.plugins.slam import kiss_icp_slam
+
+        inner, method = kiss_icp_slam, "scan_points"
+    else:
+        inner, method = slam.engine, "add_scan"
+    original = getattr(inner, method)
+
+    def watch(laser, *args, **kwargs):
+        seen.append(laser)
+        return original(laser, *args, **kwargs)
+
+    monkeypatch.setattr(inner, method, watch)
+    slam.add_scan(FusedScan(main, source, registration=FusedScan(sharp, source.copy())))
+    assert seen and seen[0] is sharp
+    slam.add_scan(FusedScan(make_scan(0.2, ranges), source))
+    assert seen[-1] is not sharp and seen[-1].header.stamp == pytest.approx(0.2)

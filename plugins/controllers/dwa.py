@@ -267,20 +267,24 @@ class DwaController(Controller):
         first = np.where(blocked.any(axis=1), np.argmax(blocked, axis=1), len(steps))
         return np.concatenate(([0.0], steps))[first]
 
-    def _exact_clearance(self, pose: Pose2D, traj: FloatArray, obstacles: FloatArray) -> tuple[float, FloatArray]:
-        """Body-rectangle distance to the obstacle points near the robot: now, and the minimum along each
-        rollout (S,); the points themselves, not the field (as the safety guard measures)."""
+    def _near(self, pose: Pose2D, obstacles: FloatArray) -> FloatArray:
+        """The obstacle points any rollout of this cycle could come near."""
         reach = math.hypot(self.half_length, self.half_width) + self.limits.max_linear * self.config.predict_time + 0.2
-        near = obstacles[np.hypot(obstacles[:, 0] - pose.x, obstacles[:, 1] - pose.y) <= reach]
+        return obstacles[np.hypot(obstacles[:, 0] - pose.x, obstacles[:, 1] - pose.y) <= reach]
+
+    def _exact_clearance(self, pose: Pose2D, traj: FloatArray, obstacles: FloatArray) -> tuple[float, FloatArray]:
+        """Body-rectangle distance to the obstacle points near the robot: now, and at each step of each
+        rollout (S, n); the points themselves, not the field (as the safety guard measures)."""
+        near = self._near(pose, obstacles)
         if len(near) == 0:
-            return math.inf, np.full(traj.shape[0], math.inf)
+            return math.inf, np.full(traj.shape[:2], math.inf)
         now = float(rectangle_distance(to_body(near, pose), self.half_length, self.half_width).min())
         x, y, yaw = traj[..., 0, None], traj[..., 1, None], traj[..., 2, None]  # (S, n, 1)
         dx, dy = near[:, 0] - x, near[:, 1] - y
         c, s = np.cos(yaw), np.sin(yaw)
         local = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)  # (S, n, P, 2)
-        along = rectangle_distance(local, self.half_length, self.half_width).min(axis=(1, 2))
-        return now, along
+        per_step = rectangle_distance(local, self.half_length, self.half_width).min(axis=2)
+        return now, per_step
 
     def obstacles_of(self, inputs: ControlInput) -> FloatArray:
         if inputs.obstacles is not None:
@@ -340,6 +344,13 @@ class DwaController(Controller):
             start_clear = cap
         min_clear = step_clear.min(axis=1)
 
+        # the start's clearance on the exact body outline: the outline points, 6 cm apart, can straddle
+        # the nearest obstacle point and read it farther than the rollouts, which pass it at other offsets
+        if len(obstacles):
+            near_now = self._near(pose, obstacles)
+            if len(near_now):
+                body_now = float(rectangle_distance(to_body(near_now, pose), self.half_length, self.half_width).min())
+                start_clear = min(start_clear, body_now - c.point_radius)
         escape = start_clear < c.safety_margin
         colliding = step_clear < c.safety_margin
         first = np.where(colliding.any(axis=1), np.argmax(colliding, axis=1), n_t)
@@ -350,8 +361,14 @@ class DwaController(Controller):
             # themselves: the distance field bottoms out at -point_radius on an obstacle's cell, so a
             # rollout deeper into it looked no worse than standing there, and a tolerance of half a
             # field cell per cycle let the body creep on into it cycle by cycle
-            now, along = self._exact_clearance(pose, traj, obstacles)
-            admissible = (along >= now - 1e-3) | ((v == 0.0) & (w == 0.0))
+            now, per_step = self._exact_clearance(pose, traj, obstacles)
+            nearer = per_step < now - 1e-3
+            admissible = ~nearer.any(axis=1) | ((v == 0.0) & (w == 0.0))
+            # and the costs on the same measure: a rollout collides where it comes nearer than now (on
+            # the field, standing still could read clearer than driving straight on past the obstacle)
+            first = np.where(nearer.any(axis=1), np.argmax(nearer, axis=1), n_t)
+            t_collision = np.where(first < n_t, self.times[np.minimum(first, n_t - 1)], np.inf)
+            min_clear = np.clip(per_step.min(axis=1) - c.point_radius, 0.0, cap)
         else:
             t_stop = (
                 np.maximum(np.abs(v) / self.limits.linear_accel, np.abs(w) / self.limits.angular_accel)

@@ -34,10 +34,10 @@ def block(cx: float, y0: float, y1: float, depth: float = 0.2) -> np.ndarray:
 
 
 def drive(dwa: DwaController, obstacles: np.ndarray, path_pts: list[list[float]], steps: int = 300,
-          ) -> tuple[Pose2D, float, bool]:
+          yaw: float = 0.0) -> tuple[Pose2D, float, bool]:
     """Ideal unicycle driven by the DWA; returns the final pose, the minimum true clearance and success."""
     path = Path(Header(0.0, "map"), np.array(path_pts, dtype=float))
-    pose, vel = Pose2D(float(path_pts[0][0]), float(path_pts[0][1]), 0.0), VelocityCommand(0.0, 0.0, 0.0)
+    pose, vel = Pose2D(float(path_pts[0][0]), float(path_pts[0][1]), yaw), VelocityCommand(0.0, 0.0, 0.0)
     goal = np.array(path_pts[-1], dtype=float)
     min_clear = math.inf
     for k in range(steps):
@@ -175,3 +175,22 @@ def test_bad_parameters_are_config_errors() -> None:
         DwaController({"predict_time": -1}, context=RuntimeContext())
     with pytest.raises(ConfigError, match="sim_dt"):
         DwaController({"predict_time": 0.5, "sim_dt": 1.0}, context=RuntimeContext())
+
+
+def test_stopped_just_outside_its_margin_beside_an_obstacle_it_drives_on() -> None:
+    # Table 2, 30 m pair 0 (traditional): the robot stopped beside the worker, heading 0.2 deg away
+    # from it, 3.9 cm from the obstacle layer's cell centres (1.4 cm from their 2.5 cm discs: inside the
+    # 2 cm margin). Its outline points, 6 cm apart, straddled the nearest cell and read 3.1 cm, so it
+    # did not count itself inside the margin (escape); every rollout but standing still, straight on
+    # included, read 1 cm, under the margin, and none was admissible: it stood there until the
+    # mission gave up. These are the worker's cells then, relative to its pose, and the trench walls.
+    worker = [[0.005, 0.189], [0.055, 0.189], [0.105, 0.189], [-0.045, 0.239], [0.005, 0.239], [0.055, 0.239],
+              [0.105, 0.239], [0.155, 0.239], [-0.045, 0.289], [0.205, 0.289], [-0.095, 0.339], [-0.095, 0.389],
+              [-0.045, 0.389], [-0.095, 0.439]]
+    walls = [[x, y] for x in np.arange(-0.7, 3.5, 0.05) for y in (-0.611, 0.589)]
+    cells = np.array(worker + walls)
+    dwa = make_dwa()
+    pose, min_clear, arrived = drive(dwa, cells, [[0.0, 0.0], [3.0, 0.0]], steps=200, yaw=math.radians(-0.2))
+    assert arrived, f"stuck at x = {pose.x:.3f}"
+    start = float(rectangle_distance(to_body(cells, Pose2D(0.0, 0.0, math.radians(-0.2))), 0.25, 0.15).min())
+    assert min_clear >= start - 2e-3  # it never got nearer than it started

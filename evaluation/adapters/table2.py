@@ -11,8 +11,9 @@ loads it by name, default ``bench-nav``) and ``overrides`` (profile overrides fo
 
 Metrics: the case's row (ground-truth figures of the ``nav-monitor`` observer): success,
 time_s and path_length_m (of trials that reached the goal; None otherwise, as the paper's table
-counts arrivals), collisions, min_clearance_m, tracking errors, local planner calls, replans, plus
-elapsed_s / travelled_m for every trial.
+counts arrivals), collisions, min_clearance_m, tracking errors, the true goal error, the path
+excess (length minus the start-to-stop chord), local planner calls, replans, plus elapsed_s /
+travelled_m for every trial.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from trenchbot.core.errors import ConfigError
 from trenchbot.evaluation.adapters.runtime import RunFailed
 
 ROW_METRICS = ("time_s", "path_length_m", "collisions", "min_clearance_m", "tracking_error_m",
-               "tracking_error_max_m", "local_planner_calls", "replans")
+               "tracking_error_max_m", "goal_error_m", "path_excess_m", "local_planner_calls", "replans")
 
 
 def table2_case(params: dict[str, Any]) -> Any:

@@ -27,6 +27,8 @@ metrics:
   - {name: tracking_error_m, label: mean tracking error, unit: m, better: lower}
   - {name: collisions, label: collisions, better: lower}
   - {name: min_clearance_m, label: minimum clearance, unit: m, better: higher}
+  - {name: path_excess_m, label: path excess over the start-to-stop chord, unit: m, better: lower}
+  - {name: goal_error_m, label: true distance to the goal at the stop, unit: m, better: lower}
   - {name: local_planner_calls, label: local planner calls, better: lower}
   - {name: replans, label: replans, better: lower}
 report: {method: fusion, rows: [channel_m]}

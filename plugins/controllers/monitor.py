@@ -59,6 +59,7 @@ class NavigationMonitor(Observer):
         self.outline = footprint_perimeter(robot.length, robot.width, 0.025)
         self.half = (robot.length / 2, robot.width / 2)
         self.truth: Pose2D | None = None
+        self.first: Pose2D | None = None
         self.last: Pose2D | None = None
         self.travelled = 0.0
         self.errors: list[float] = []
@@ -106,6 +107,8 @@ class NavigationMonitor(Observer):
         self.cycles += 1
         if self.last is not None:
             self.travelled += pose.distance_to(self.last)
+        else:
+            self.first = pose
         self.last = pose
         fusion = self._fusion
         path = getattr(fusion, "global_path", None)
@@ -147,6 +150,10 @@ class NavigationMonitor(Observer):
 
     def report(self) -> dict[str, Any]:
         out: dict[str, Any] = {"path_length_m": round(self.travelled, 4)} if self.truth is not None else {}
+        if self.first is not None and self.last is not None:
+            # what the driving added to the straight line from where it started to where it stopped:
+            # the policy's own share of the path length, apart from where the pose estimate stopped it
+            out["path_excess_m"] = round(self.travelled - self.last.distance_to(self.first), 4)
         if self.errors:
             arr = np.asarray(self.errors)
             out["tracking_error_m"] = round(float(arr.mean()), 4)

@@ -46,7 +46,8 @@ PAPER = {
 PAPER_REDUCTION = {"time_s": 17.8, "path_length_m": 6.5}
 COLUMNS = (
     "channel_m", "pair", "repeat", "fusion", "success", "time_s", "path_length_m", "collisions",
-    "min_clearance_m", "tracking_error_m", "tracking_error_max_m", "goal_error_m", "local_planner_calls", "replans",
+    "min_clearance_m", "tracking_error_m", "tracking_error_max_m", "goal_error_m", "path_excess_m",
+    "local_planner_calls", "replans",
     "status", "wall_s", "error",
 )
 
@@ -228,7 +229,8 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 "successes": len(ok),
                 "collisions": int(sum(int(r.get("collisions") or 0) for r in sel)),
                 "time_s": _mean([float(r["time_s"]) for r in ok if r.get("time_s") is not None]),
-                "path_length_m": _mean([float(r["path_length_m"]) for r in ok if r.get("path_length_m") is not None]),
+                "path_length_m": _mean([float(r["path_length_m"]) for r in ok if r.get("path_length_m") not in (None, "")]),
+                "path_excess_m": _mean([float(r["path_excess_m"]) for r in ok if r.get("path_excess_m") not in (None, "")]),
                 "tracking_error_m": _mean(
                     [float(r["tracking_error_m"]) for r in ok if r.get("tracking_error_m") is not None]
                 ),
@@ -238,6 +240,39 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 "local_planner_calls": _mean([float(r.get("local_planner_calls") or 0) for r in sel]),
             }
     return table
+
+
+def _succeeded(row: dict[str, Any]) -> bool:
+    return row.get("success") in (True, "True", "true", 1)
+
+
+def paired_differences(rows: Sequence[dict[str, Any]], metric: str) -> dict[int, tuple[int, float, float]]:
+    """Proposed minus traditional ``metric`` per channel, paired by (pair, repeat) where both arrived.
+
+    Returns ``{channel: (pairs, mean, half-width of the 95 % t interval)}``. The pairing removes what
+    two runs of one mission share (world, start, goal, seed); a mean within its half-width of zero is
+    no difference this experiment can resolve.
+    """
+    from scipy import stats
+
+    runs = {(int(r["channel_m"]), int(r["pair"]), int(r["repeat"]), r["fusion"]): r for r in rows}
+    out: dict[int, tuple[int, float, float]] = {}
+    for length in sorted({key[0] for key in runs}):
+        diffs = []
+        for (n, pair, repeat, fusion), row in runs.items():
+            other = runs.get((n, pair, repeat, "traditional"))
+            if n != length or fusion != "proposed" or other is None or not (_succeeded(row) and _succeeded(other)):
+                continue
+            a, b = row.get(metric), other.get(metric)
+            if a not in (None, "") and b not in (None, ""):
+                diffs.append(float(a) - float(b))
+        if len(diffs) >= 2:
+            d = np.asarray(diffs)
+            half = float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1) / math.sqrt(d.size))
+            out[length] = (d.size, float(d.mean()), half)
+        elif diffs:
+            out[length] = (1, diffs[0], math.nan)
+    return out
 
 
 def reduction(table: dict[str, Any], metric: str) -> float:
@@ -250,7 +285,15 @@ def reduction(table: dict[str, Any], metric: str) -> float:
     return 100.0 * (1.0 - sum(prop) / sum(trad))
 
 
-def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: str = "") -> str:
+PAIRED = (("time_s", "time (s)", 1.0, "{:+.2f} +- {:.2f}"), ("path_length_m", "path length (mm)", 1000.0,
+          "{:+.1f} +- {:.1f}"), ("path_excess_m", "path excess over the chord (mm)", 1000.0, "{:+.1f} +- {:.1f}"))
+
+
+def format_table(
+    table: dict[str, Any], *, pairs: int, repeats: int, machine: str = "",
+    paired: dict[str, dict[int, tuple[int, float, float]]] | None = None,
+) -> str:
+    """table2.md: means per channel and policy beside the paper's, reductions, verdicts, paired differences."""
     lengths = sorted({int(k.split(":")[0]) for k in table})
 
     def cell(n: int, fusion: str, metric: str, fmt: str = "{:.1f}") -> str:
@@ -267,8 +310,8 @@ def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: st
         "Means over successful runs; paper figures (on site) in brackets.",
         "",
         "| channel (m) | fusion | runs | success | collisions | time (s) [paper] | path length (m) [paper] "
-        "| tracking error (m) | min clearance (m) | local planner calls |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| path excess (mm) | tracking error (m) | min clearance (m) | local planner calls |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for n in lengths:
         for fusion in FUSIONS:
@@ -279,6 +322,7 @@ def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: st
                 f"| {n} | {fusion} | {entry['runs']} | {entry['successes']} | {entry['collisions']} "
                 f"| {cell(n, fusion, 'time_s')} [{paper(n, fusion, 'time_s')}] "
                 f"| {cell(n, fusion, 'path_length_m', '{:.2f}')} [{paper(n, fusion, 'path_length_m')}] "
+                f"| {1000 * entry.get('path_excess_m', math.nan):.1f} "
                 f"| {cell(n, fusion, 'tracking_error_m', '{:.3f}')} | {cell(n, fusion, 'min_clearance_m', '{:.3f}')} "
                 f"| {cell(n, fusion, 'local_planner_calls', '{:.1f}')} |"
             )
@@ -306,6 +350,24 @@ def format_table(table: dict[str, Any], *, pairs: int, repeats: int, machine: st
             )
     if verdicts:
         lines += ["", *verdicts]
+    if paired:
+        lines += [
+            "",
+            "Proposed minus traditional, paired by mission (both arrived), mean +- 95 % interval. The path "
+            "excess is the path length minus the straight line from where the robot started to where it "
+            "stopped: the policy's share of the length, apart from where the pose estimate stopped the robot.",
+            "",
+            "| channel (m) | missions | " + " | ".join(label for _, label, _, _ in PAIRED) + " |",
+            "|---|---|" + "---|" * len(PAIRED),
+        ]
+        for n in lengths:
+            counts = [paired.get(metric, {}).get(n) for metric, _, _, _ in PAIRED]
+            if not any(counts):
+                continue
+            cells = [fmt.format(scale * c[1], scale * c[2]) if c else "-"
+                     for c, (_, _, scale, fmt) in zip(counts, PAIRED, strict=True)]
+            missions = max(c[0] for c in counts if c)
+            lines.append(f"| {n} | {missions} | " + " | ".join(cells) + " |")
     if machine:
         lines += ["", f"Machine: {machine}."]
     return "\n".join(lines) + "\n"
@@ -361,7 +423,9 @@ def run_table2_suite(
         rows.append(row)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "results.csv")
-    text = format_table(aggregate(rows), pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores")
+    paired = {metric: paired_differences(rows, metric) for metric, _, _, _ in PAIRED}
+    text = format_table(aggregate(rows), pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores",
+                        paired=paired)
     (out / "table2.md").write_text(text)
     return rows, text
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 
+import numpy as np
 import pytest
 from trenchbot.core.errors import ConfigError
 from trenchbot.plugins.controllers.table2 import (
@@ -12,6 +13,7 @@ from trenchbot.plugins.controllers.table2 import (
     aggregate,
     format_table,
     make_cases,
+    paired_differences,
     prepare_case,
     reduction,
     write_csv,
@@ -97,3 +99,34 @@ def test_missing_figures_print_as_dashes() -> None:
     table = aggregate([r for r in rows() if r["fusion"] == "proposed"])
     assert math.isnan(reduction(table, "time_s"))
     assert "| time | - | 17.8 % |" in format_table(table, pairs=1, repeats=2)
+
+
+def test_paired_differences_pair_missions_where_both_arrived() -> None:
+    data = rows()
+    for r in data:
+        r["path_excess_m"] = 0.004 if r["fusion"] == "proposed" else 0.002
+    # a traditional failure drops its mission from the pairs, not just from its own column
+    data.append({"channel_m": 20, "pair": 1, "repeat": 0, "fusion": "traditional", "success": False, "time_s": 300.0,
+                 "path_length_m": 9.0, "path_excess_m": 0.0})
+    data.append({"channel_m": 20, "pair": 1, "repeat": 0, "fusion": "proposed", "success": True, "time_s": 10.0,
+                 "path_length_m": 1.0, "path_excess_m": 0.5})
+    time = paired_differences(data, "time_s")
+    assert time[10] == (2, pytest.approx(-5.0), pytest.approx(0.0))  # both repeats 5 s faster: no spread
+    assert time[20][0] == 2 and time[20][1] == pytest.approx(-5.0)
+    length = paired_differences(data, "path_length_m")
+    assert length[10][1] == pytest.approx(-1.0) and length[20][1] == pytest.approx(-2.0)
+    excess = paired_differences(data, "path_excess_m")
+    assert excess[10][1] == pytest.approx(0.002)
+    text = format_table(aggregate(data), pairs=2, repeats=2, paired={"time_s": time, "path_excess_m": excess})
+    assert "| 10 | 2 | -5.00 +- 0.00 | - | +2.0 +- 0.0 |" in text
+
+
+def test_paired_interval_is_the_t_interval() -> None:
+    data = []
+    for repeat, diff in enumerate((0.1, -0.3, 0.2, 0.4)):
+        for fusion, t in (("traditional", 50.0), ("proposed", 50.0 + diff)):
+            data.append({"channel_m": 10, "pair": 0, "repeat": repeat, "fusion": fusion, "success": True, "time_s": t})
+    n, mean, half = paired_differences(data, "time_s")[10]
+    d = np.array([0.1, -0.3, 0.2, 0.4])
+    assert n == 4 and mean == pytest.approx(d.mean())
+    assert half == pytest.approx(3.182446 * d.std(ddof=1) / 2, rel=1e-5)  # t(0.975, 3) = 3.1824

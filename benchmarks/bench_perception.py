@@ -7,8 +7,9 @@ with a hanging cable added, robot resting on the floor), or the tests' analytic 
 ``trenchbot.sim`` is absent. Timed, each the median over ``--reps`` calls on the same frame:
 
 - ours: ``pseudo-laser-paper`` and ``pseudo-laser-geometric`` (whole plugin call ``convert``:
-  band / back-projection, binning, the LaserScan), ``scan-fusion`` (``fuse``: LIDAR to base
-  frame, eq. 9, provenance, the FusedScan);
+  band / back-projection, binning, the LaserScan; the geometric variant also with its default
+  ``registration_scan``, whole ``process``: both scans), ``scan-fusion`` (``fuse``: LIDAR to base
+  frame, eq. 9, provenance, the FusedScan; with a registration scan it runs twice per LIDAR scan);
 - peer: the ROS ``depthimage_to_laserscan`` algorithm (ros-perception/depthimage_to_laserscan,
   ``DepthImageToLaserScan::convert``: the nearest range per column over ``scan_height`` centre
   rows, angle ``atan2(-x, z)``, binned to the output increment), ported to vectorised numpy, as the
@@ -155,9 +156,9 @@ def main() -> None:
     depth, lidar, roll, pitch, source = frames(args.seed)
     ctx = RuntimeContext()
     paper = PseudoLaserPaper({}, context=ctx)
-    geo = PseudoLaserGeometric({}, context=ctx)
+    geo = PseudoLaserGeometric({"registration_scan": False}, context=ctx)
     geo_ray = PseudoLaserGeometric({"slot_sampling": "ray", "gate_sigmas": 5}, context=ctx)
-    geo_both = PseudoLaserGeometric({"registration_scan": True}, context=ctx)
+    geo_both = PseudoLaserGeometric({}, context=ctx)  # the default: obstacle scan + registration scan
     fusion = ScanFusion({}, context=ctx)
     for stage in (paper, geo, geo_ray, geo_both, fusion):
         stage.setup()
@@ -183,9 +184,9 @@ def main() -> None:
 
     rows = [
         ("pseudo-laser-paper (ours)", lambda: paper.convert(depth)),
-        ("pseudo-laser-geometric (ours, numba)", lambda: geo.convert(depth)),
+        ("pseudo-laser-geometric, obstacle scan only (ours, numba)", lambda: geo.convert(depth)),
         ("geometric, slot_sampling ray + gate_sigmas 5 (ours, option)", lambda: geo_ray.convert(depth)),
-        ("geometric, registration_scan: nearest + ray/gate (ours, option)", lambda: geo_both.process(depth)),
+        ("geometric default: obstacle + registration scan (ours)", lambda: geo_both.process(depth)),
         ("geometric in plain numpy (before numba)",
          lambda: geometric_numpy(depth, mount, roll, pitch, h_min, h_max, layout)),
         ("ROS depthimage_to_laserscan, 1 row (peer)", lambda: ros_depthimage_to_laserscan(depth, 1)),
@@ -202,19 +203,19 @@ def main() -> None:
     for name, ms in results.items():
         print(f"  {name:<{width}}  {ms:8.3f} ms")
     paper_ms = results["pseudo-laser-paper (ours)"]
-    geo_ms = results["pseudo-laser-geometric (ours, numba)"]
+    geo_ms = results["pseudo-laser-geometric, obstacle scan only (ours, numba)"]
     fuse_ms = results["scan-fusion (ours)"]
     ros100 = results["ROS depthimage_to_laserscan, 100 rows (peer)"]
     print("ratios:")
     print(f"  geometric numpy / numba                 {results['geometric in plain numpy (before numba)'] / geo_ms:6.1f}x")
     ray = results["geometric, slot_sampling ray + gate_sigmas 5 (ours, option)"]
     print(f"  geometric ray + gate / nearest          {ray / geo_ms:6.2f}x")
-    both = results["geometric, registration_scan: nearest + ray/gate (ours, option)"]
-    print(f"  geometric with registration scan / nearest {both / geo_ms:6.2f}x")
+    both = results["geometric default: obstacle + registration scan (ours)"]
+    print(f"  geometric default (+ registration) / obstacle scan only {both / geo_ms:6.2f}x")
     print(f"  ROS d2l 100 rows / paper variant        {ros100 / paper_ms:6.1f}x")
     print(f"  ROS d2l 100 rows / geometric variant    {ros100 / geo_ms:6.1f}x")
     print(f"  eq. 9 Python loop / scan-fusion         {results['eq. 9 as a Python loop (peer)'] / fuse_ms:6.1f}x")
-    for name, ms in (("paper + fusion", paper_ms + fuse_ms), ("geometric + fusion", geo_ms + fuse_ms)):
+    for name, ms in (("paper + fusion", paper_ms + fuse_ms), ("geometric (default) + 2 fusions", both + 2 * fuse_ms)):
         verdict = "meets" if ms < 2.0 else "MISSES"
         print(f"  {name:<20} {ms:6.3f} ms per frame: {verdict} the 2 ms goal")
 

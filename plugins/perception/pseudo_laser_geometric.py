@@ -108,10 +108,10 @@ def _project_and_bin(
             idx = nearest % count
             on_ray = True
             if ray_window > 0.0 or registration:
-                # is the pixel's bearing within half a pixel pitch of the slot's centre ray?
-                xn = xo + z / fx
-                pitch = abs(math.atan2(r10 * xn + r11 * yo + r12 * z + ty, r00 * xn + r01 * yo + r02 * z + tx)
-                            - bearing) / increment
+                # is the pixel's bearing within half a pixel pitch of the slot's centre ray? The pitch is
+                # d(bearing)/d(column): the next column moves the point by (r00, r10) z / fx in the plane
+                step = z / fx
+                pitch = abs(px * r10 * step - py * r00 * step) / (rng * rng) / increment
                 on_ray = abs(slot - nearest) <= 0.5 * pitch
                 if registration and on_ray:
                     if not (reg_out[idx] <= rng):

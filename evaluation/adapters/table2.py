@@ -47,12 +47,12 @@ def table2_case(params: dict[str, Any]) -> Any:
 
 
 def run_table2_case(params: dict[str, Any]) -> dict[str, Any]:
-    from trenchbot.plugins.controllers.table2 import run_case
+    from trenchbot.plugins.controllers.table2 import run_case, succeeded
 
     row = run_case(table2_case(params), Path(params["artifact_dir"]))
     if row.get("status") == "error":
         raise RunFailed(str(row.get("error")))
-    success = row.get("success") in (True, "True", "true", 1)
+    success = succeeded(row)
     metrics: dict[str, Any] = {key: row.get(key) for key in ROW_METRICS}
     metrics["success"] = success
     metrics["elapsed_s"] = metrics["time_s"]

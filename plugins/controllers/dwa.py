@@ -272,19 +272,16 @@ class DwaController(Controller):
         reach = math.hypot(self.half_length, self.half_width) + self.limits.max_linear * self.config.predict_time + 0.2
         return obstacles[np.hypot(obstacles[:, 0] - pose.x, obstacles[:, 1] - pose.y) <= reach]
 
-    def _exact_clearance(self, pose: Pose2D, traj: FloatArray, obstacles: FloatArray) -> tuple[float, FloatArray]:
-        """Body-rectangle distance to the obstacle points near the robot: now, and at each step of each
+    def _exact_clearance(self, traj: FloatArray, near: FloatArray) -> FloatArray:
+        """Body-rectangle distance to the obstacle points ``near`` (from :meth:`_near`) at each step of each
         rollout (S, n); the points themselves, not the field (as the safety guard measures)."""
-        near = self._near(pose, obstacles)
         if len(near) == 0:
-            return math.inf, np.full(traj.shape[:2], math.inf)
-        now = float(rectangle_distance(to_body(near, pose), self.half_length, self.half_width).min())
+            return np.full(traj.shape[:2], math.inf)
         x, y, yaw = traj[..., 0, None], traj[..., 1, None], traj[..., 2, None]  # (S, n, 1)
         dx, dy = near[:, 0] - x, near[:, 1] - y
         c, s = np.cos(yaw), np.sin(yaw)
         local = np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)  # (S, n, P, 2)
-        per_step = rectangle_distance(local, self.half_length, self.half_width).min(axis=2)
-        return now, per_step
+        return rectangle_distance(local, self.half_length, self.half_width).min(axis=2)
 
     def obstacles_of(self, inputs: ControlInput) -> FloatArray:
         if inputs.obstacles is not None:
@@ -346,11 +343,11 @@ class DwaController(Controller):
 
         # the start's clearance on the exact body outline: the outline points, 6 cm apart, can straddle
         # the nearest obstacle point and read it farther than the rollouts, which pass it at other offsets
-        if len(obstacles):
-            near_now = self._near(pose, obstacles)
-            if len(near_now):
-                body_now = float(rectangle_distance(to_body(near_now, pose), self.half_length, self.half_width).min())
-                start_clear = min(start_clear, body_now - c.point_radius)
+        near = self._near(pose, obstacles)
+        now = math.inf
+        if len(near):
+            now = float(rectangle_distance(to_body(near, pose), self.half_length, self.half_width).min())
+            start_clear = min(start_clear, now - c.point_radius)
         escape = start_clear < c.safety_margin
         colliding = step_clear < c.safety_margin
         first = np.where(colliding.any(axis=1), np.argmax(colliding, axis=1), n_t)
@@ -361,7 +358,7 @@ class DwaController(Controller):
             # themselves: the distance field bottoms out at -point_radius on an obstacle's cell, so a
             # rollout deeper into it looked no worse than standing there, and a tolerance of half a
             # field cell per cycle let the body creep on into it cycle by cycle
-            now, per_step = self._exact_clearance(pose, traj, obstacles)
+            per_step = self._exact_clearance(traj, near)
             nearer = per_step < now - 1e-3
             admissible = ~nearer.any(axis=1) | ((v == 0.0) & (w == 0.0))
             # and the costs on the same measure: a rollout collides where it comes nearer than now (on

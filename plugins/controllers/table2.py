@@ -215,6 +215,11 @@ def _mean(values: list[float]) -> float:
     return float(np.mean(np.asarray(good, dtype=float))) if good else math.nan
 
 
+def succeeded(row: dict[str, Any]) -> bool:
+    """Whether a run reached its goal (``success`` as a row holds it: a bool, or its text from results.csv)."""
+    return row.get("success") in (True, "True", "true", 1)
+
+
 def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Means per (channel, fusion) over successful runs, plus success and collision counts."""
     table: dict[str, Any] = {}
@@ -223,7 +228,7 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             sel = [r for r in rows if r["channel_m"] == length and r["fusion"] == fusion]
             if not sel:
                 continue
-            ok = [r for r in sel if r.get("success") in (True, "True", "true", 1)]
+            ok = [r for r in sel if succeeded(r)]
             table[f"{length}:{fusion}"] = {
                 "runs": len(sel),
                 "successes": len(ok),
@@ -242,10 +247,6 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return table
 
 
-def _succeeded(row: dict[str, Any]) -> bool:
-    return row.get("success") in (True, "True", "true", 1)
-
-
 def paired_differences(rows: Sequence[dict[str, Any]], metric: str) -> dict[int, tuple[int, float, float]]:
     """Proposed minus traditional ``metric`` per channel, paired by (pair, repeat) where both arrived.
 
@@ -261,7 +262,7 @@ def paired_differences(rows: Sequence[dict[str, Any]], metric: str) -> dict[int,
         diffs = []
         for (n, pair, repeat, fusion), row in runs.items():
             other = runs.get((n, pair, repeat, "traditional"))
-            if n != length or fusion != "proposed" or other is None or not (_succeeded(row) and _succeeded(other)):
+            if n != length or fusion != "proposed" or other is None or not (succeeded(row) and succeeded(other)):
                 continue
             a, b = row.get(metric), other.get(metric)
             if a not in (None, "") and b not in (None, ""):
@@ -296,9 +297,9 @@ def format_table(
     """table2.md: means per channel and policy beside the paper's, reductions, verdicts, paired differences."""
     lengths = sorted({int(k.split(":")[0]) for k in table})
 
-    def cell(n: int, fusion: str, metric: str, fmt: str = "{:.1f}") -> str:
+    def cell(n: int, fusion: str, metric: str, fmt: str = "{:.1f}", scale: float = 1.0) -> str:
         value = table.get(f"{n}:{fusion}", {}).get(metric, math.nan)
-        return fmt.format(value) if isinstance(value, (int, float)) and math.isfinite(value) else "-"
+        return fmt.format(scale * value) if isinstance(value, (int, float)) and math.isfinite(value) else "-"
 
     def paper(n: int, fusion: str, metric: str) -> str:
         i = CHANNELS.index(n)
@@ -322,7 +323,7 @@ def format_table(
                 f"| {n} | {fusion} | {entry['runs']} | {entry['successes']} | {entry['collisions']} "
                 f"| {cell(n, fusion, 'time_s')} [{paper(n, fusion, 'time_s')}] "
                 f"| {cell(n, fusion, 'path_length_m', '{:.2f}')} [{paper(n, fusion, 'path_length_m')}] "
-                f"| {1000 * entry.get('path_excess_m', math.nan):.1f} "
+                f"| {cell(n, fusion, 'path_excess_m', '{:.1f}', scale=1000.0)} "
                 f"| {cell(n, fusion, 'tracking_error_m', '{:.3f}')} | {cell(n, fusion, 'min_clearance_m', '{:.3f}')} "
                 f"| {cell(n, fusion, 'local_planner_calls', '{:.1f}')} |"
             )

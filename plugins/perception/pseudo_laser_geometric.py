@@ -65,7 +65,7 @@ def _project_and_bin(
     angle_min: float,
     increment: float,
     count: int,
-    ray_window: float,
+    ray_sampling: bool,
     sigma_a: float,
     sigma_b: float,
     gate_sigmas: float,
@@ -106,8 +106,7 @@ def _project_and_bin(
             slot = (bearing - angle_min) / increment
             nearest = math.floor(slot + 0.5)
             idx = nearest % count
-            on_ray = True
-            if ray_window > 0.0 or registration:
+            if ray_sampling or registration:
                 # is the pixel's bearing within half a pixel pitch of the slot's centre ray? The pitch is
                 # d(bearing)/d(column): the next column moves the point by (r00, r10) z / fx in the plane
                 step = z / fx
@@ -119,7 +118,7 @@ def _project_and_bin(
                     if reg_gate:
                         reg_slot[r * cols + c] = idx
                         reg_range[r * cols + c] = rng
-                if ray_window > 0.0 and abs(slot - nearest) > ray_window * pitch:
+                if ray_sampling and not on_ray:
                     continue
             if not (out[idx] <= rng):
                 out[idx] = rng
@@ -216,7 +215,7 @@ class PseudoLaserGeometric(PseudoLaserBase):
             float(image.range_min), float(image.range_max),
             float(self.step_height), float(self.top_height + self.config.top_margin),
             float(self.layout.angle_min), float(self.layout.increment), int(self.layout.count),
-            0.5 if self.config.slot_sampling == "ray" else 0.0,
+            self.config.slot_sampling == "ray",
             float(self.config.depth_sigma[0]), float(self.config.depth_sigma[1]), float(self.config.gate_sigmas), out,
             float(self.config.registration_gate_sigmas), registration,
         )

@@ -114,10 +114,7 @@ class ScanFusion(Perception):
         if frame != self.config.lidar_frame:
             self.counters["ignored_scans"] += 1
             return []
-        fused = self.fuse(message, self.pseudo)
-        registration = self.pseudo_registration
-        if registration is not None and self.pseudo is not None and registration.header.stamp == self.pseudo.header.stamp:
-            fused.registration = self.fuse(message, registration, count=False)
+        fused = self.fuse(message, self.pseudo, self.pseudo_registration)
         self.last = fused
         return [fused]
 
@@ -141,26 +138,39 @@ class ScanFusion(Perception):
         px, py = scan_to_base_points(pseudo, 0.0, 0.0, 0.0)
         return bin_min_range(px, py, layout)
 
-    def fuse(self, lidar: LaserScan, pseudo: LaserScan | None, *, count: bool = True) -> FusedScan:
-        """Eq. 9 on one LIDAR scan and a pseudo scan; ``count`` False leaves the counters alone."""
+    def fuse(self, lidar: LaserScan, pseudo: LaserScan | None, registration: LaserScan | None = None) -> FusedScan:
+        """Eq. 9 on one LIDAR scan and the latest pseudo scan, counted. A ``registration`` scan of the
+        same depth frame is fused with the same LIDAR slots too and carried as ``FusedScan.registration``."""
         c = self.config
-        counters = self.counters if count else dict.fromkeys(self.counters, 0)
-        counters["scans"] += 1
+        self.counters["scans"] += 1
         layout, lidar_ranges, in_order = self.lidar_in_base(lidar)
         use_pseudo = pseudo is not None and abs(lidar.header.stamp - pseudo.header.stamp) <= c.max_pseudo_age_s
         if pseudo is None:
-            counters["no_pseudo"] += 1
+            self.counters["no_pseudo"] += 1
         elif not use_pseudo:
-            counters["stale_pseudo"] += 1
-        if use_pseudo:
-            assert pseudo is not None
+            self.counters["stale_pseudo"] += 1
+        if not use_pseudo:
+            return self._fused(lidar, layout, lidar_ranges, in_order, None)
+        assert pseudo is not None
+        fused = self._fused(lidar, layout, lidar_ranges, in_order, pseudo)
+        self.counters["fused_with_depth"] += 1
+        lid_ok = np.isfinite(lidar_ranges)
+        from_depth = fused.source == ScanSource.DEPTH.value
+        self.counters["depth_nearer"] += int(np.count_nonzero(from_depth & lid_ok))
+        self.counters["depth_filled"] += int(np.count_nonzero(from_depth & ~lid_ok))
+        if registration is not None and registration.header.stamp == pseudo.header.stamp:
+            fused.registration = self._fused(lidar, layout, lidar_ranges, in_order, registration)
+        return fused
+
+    def _fused(
+        self, lidar: LaserScan, layout: SlotLayout, lidar_ranges: npt.NDArray[np.float32], in_order: bool,
+        pseudo: LaserScan | None,
+    ) -> FusedScan:
+        """The FusedScan of the LIDAR slots (from :meth:`lidar_in_base`) with ``pseudo`` (None: LIDAR alone)."""
+        c = self.config
+        if pseudo is not None:
             depth = self.pseudo_slots(pseudo, layout)
             ranges, source = fuse_slots(lidar_ranges, depth, c.margin, c.fill_invalid)
-            counters["fused_with_depth"] += 1
-            lid_ok = np.isfinite(lidar_ranges)
-            from_depth = source == ScanSource.DEPTH.value
-            counters["depth_nearer"] += int(np.count_nonzero(from_depth & lid_ok))
-            counters["depth_filled"] += int(np.count_nonzero(from_depth & ~lid_ok))
             range_max = max(lidar.range_max, pseudo.range_max)
         else:
             ranges = lidar_ranges

@@ -232,6 +232,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self._goal_lost = False  # the goal check found the path's end occupied and no way to a free cell
         self.guard_vetoes = 0  # DWA picks the guard would have stopped, replaced by the next best one
         self.detour_replans = 0
+        self.detours_cut_short = 0  # detours left before their local goal: the path ahead was free again
         self.episodes = 0
         self.episode_until_s: float | None = None
         self.blockage: Blockage | None = None
@@ -888,6 +889,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             "plan_goal": [round(v, 3) for v in self.plan_goal] if self.plan_goal is not None else None,
             "guard_vetoes": self.guard_vetoes,
             "detour_replans": self.detour_replans,
+            "detours_cut_short": self.detours_cut_short,
             "collision_stops": self.guard.collision_stops,
             "pose_lost_stops": self.guard.pose_lost_stops,
         }

@@ -8,7 +8,10 @@
 - **avoid**: DWA (the cheapest admissible rollout each cycle) drives from the robot to that local
   goal, referenced to the straight segment between them;
 - on reaching the local goal (within ``local_goal_tolerance``, or once the robot's progress along
-  the global path passes it) the tracker **resumes** the global path from there.
+  the global path passes it) the tracker **resumes** the global path from there; it resumes from
+  where the robot is as soon as no new obstacle lies on the path ahead any more
+  (``resume_when_clear``: the paper follows the global path "while it is feasible"; a box that crossed
+  the trench and moved on leaves the path free before the detour's end).
 
 A local goal that the obstacle has moved onto, or an obstacle that grew past it, starts a new
 detour from where the robot is (counted as another local planner call). Within one detour the
@@ -38,6 +41,15 @@ class ProposedFusion(NavigationPolicy):
 
     class Config(NavigationConfig):
         local_goal_tolerance: float = Field(0.2, gt=0, description="m")
+        resume_when_clear: bool = Field(
+            True, description="resume the global path as soon as no new obstacle lies on it ahead (a box that "
+            "crossed the trench and moved on), instead of driving the detour to its local goal"
+        )
+        rejoin_distance: float = Field(
+            1.5, ge=0, description="on resuming, drive straight to the global path this far ahead of the robot's "
+            "projection on it (shorter where the straight line would pass nearer an obstacle than the guard "
+            "allows) instead of steering back onto it at once; 0: at once, m"
+        )
         local_reference: bool = Field(
             True, description="reference DWA to a path planned around the obstacle on the obstacle layer "
             "(false: the straight segment to the local goal)"
@@ -49,18 +61,22 @@ class ProposedFusion(NavigationPolicy):
         super()._reset_mission()
         self._reference_planned = False  # the detour's reference was planned, not the straight fallback
         self._next_refresh = -math.inf
+        self._ignore_static = False  # the detour began for an obstacle the static map explains
+        self.track_path: Path | None = None  # what the tracker follows: the global path or the way back to it
 
     def on_new_path(self, path: Path, t: float) -> None:
         self.mode = "track"
         self.local_path = None
+        self.track_path = path
         follow = getattr(self.tracker_ctl, "follow", None)
         if callable(follow):
-            follow(path)
+            follow(path, stop_short=self.config.goal_tolerance)
         else:
             self.tracker_ctl.reset()
 
-    def _start_detour(self, inputs: ControlInput, blockage: Blockage) -> None:
+    def _start_detour(self, inputs: ControlInput, blockage: Blockage, *, ignore_static: bool = False) -> None:
         self.begin_episode(blockage)
+        self._ignore_static = ignore_static
         self.local_planner_calls += 1
         self.mode = "avoid"
         start = np.array([inputs.pose.x, inputs.pose.y])
@@ -101,15 +117,49 @@ class ProposedFusion(NavigationPolicy):
         self.local_path = Path(Header(inputs.stamp, "map"), densify(reference, 0.05))
         self.local.reset()
 
-    def _resume(self, s_resume: float) -> None:
+    def _resume(self, s_resume: float, inputs: ControlInput) -> None:
         self.mode = "track"
         self.local_path = None
         assert self.global_path is not None
+        self.track_path = self.global_path
+        start_s: float | None = s_resume
+        join = self._rejoin(inputs, s_resume)
+        if join is not None:
+            path, s_join = join
+            self.track_path, start_s = path, 0.0
+            self.episode_until_s = s_join  # back on the global path there: the detour episode ends
         follow = getattr(self.tracker_ctl, "follow", None)
         if callable(follow):
-            follow(self.global_path, start_s=s_resume)
+            follow(self.track_path, start_s=start_s, stop_short=self.config.goal_tolerance)
         else:
             self.tracker_ctl.reset()
+
+    def _rejoin(self, inputs: ControlInput, s_resume: float) -> tuple[Path, float] | None:
+        """The way back onto the global path: a straight line from the robot to the path point
+        ``rejoin_distance`` ahead, then the rest of the path, and that point's arc length; None to
+        steer back at once. Steering back at once from a few centimetres off the path at the
+        tracker's 0.4 m look-ahead is a sharp S-bend, ~h^2/0.4 m longer than the straight line; a
+        line to a point at distance L ahead adds only ~h^2 / 2L. The line keeps the guard's margin
+        from every obstacle point; where it does not, the point is brought nearer (down to 0.5 m)."""
+        distance = self.config.rejoin_distance
+        cursor = self.global_cursor
+        if distance <= 0 or cursor is None or self.global_path is None:
+            return None
+        pose = inputs.pose
+        s0 = max(s_resume, cursor.project(pose.x, pose.y, update=False).s)
+        obstacles = inputs.obstacles
+        tree = cKDTree(obstacles) if obstacles is not None and len(obstacles) else None
+        keep = self.robot.width / 2 + self.config.stop_margin
+        while distance >= 0.5:
+            s_join = min(s0 + distance, cursor.length)
+            end = np.array(cursor.point_at(s_join))
+            line = densify(np.vstack(([pose.x, pose.y], end)), 0.05)
+            if tree is None or not np.isfinite(tree.query(line, distance_upper_bound=keep)[0]).any():
+                rest = cursor.points[cursor.s > s_join + 1e-6]
+                points = np.vstack((line, rest)) if len(rest) else line
+                return Path(Header(inputs.stamp, "map"), points), s_join
+            distance /= 2
+        return None
 
     def navigate(self, inputs: ControlInput, s: float) -> VelocityCommand:
         if self.mode == "avoid":
@@ -117,24 +167,38 @@ class ProposedFusion(NavigationPolicy):
             goal = self.blockage.local_goal
             reached = math.hypot(goal[0] - inputs.pose.x, goal[1] - inputs.pose.y) < self.config.local_goal_tolerance
             if reached or s >= self.blockage.s_to:
-                self._resume(max(s, self.blockage.s_to) if reached else s)
                 self.episode_until_s = None
+                self._resume(max(s, self.blockage.s_to) if reached else s, inputs)
             else:
-                again = self.find_blockage(s)
+                again = self.find_blockage(s, ignore_static=self._ignore_static)
+                if again is None and self.config.resume_when_clear:
+                    self.episode_until_s = None
+                    self._resume(s, inputs)  # the path ahead is free again: back on it from here
+                    self.detours_cut_short += 1
+                    return self._track(inputs)
                 if again is not None and again.s_to > self.blockage.s_to + 0.2:
-                    self._start_detour(inputs, again)  # the obstacle moved on or grew: a new local goal
+                    self._start_detour(inputs, again, ignore_static=self._ignore_static)  # moved on or grew
                 else:
                     self._refresh_detour(inputs)
                 assert self.local_path is not None
                 return self.run_local_planner(inputs, self.local_path)
+        ignore_static = False
         blockage = self.find_blockage(s)
         if blockage is None and self.guard_blocked(inputs.stamp):
-            blockage = self.find_blockage(s, ignore_static=True)  # something the static map explains is in the way
+            ignore_static = True  # something the static map explains is in the way
+            blockage = self.find_blockage(s, ignore_static=True)
         if blockage is not None:
-            self._start_detour(inputs, blockage)
+            self._start_detour(inputs, blockage, ignore_static=ignore_static)
             assert self.local_path is not None
             return self.run_local_planner(inputs, self.local_path)
         self.mode = "track"
+        return self._track(inputs)
+
+    def _track(self, inputs: ControlInput) -> VelocityCommand:
+        """The tracker on the path it follows now: the global path, or the way back onto it."""
+        if self.track_path is not inputs.path and self.track_path is not None:
+            inputs = ControlInput(inputs.stamp, inputs.pose, inputs.velocity, self.track_path, inputs.scan,
+                                  inputs.obstacles)
         return self.tracker_ctl.compute(inputs)
 
 

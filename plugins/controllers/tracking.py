@@ -41,6 +41,7 @@ class PathTracker(Controller, abc.ABC):
         self._path_key: int | None = None
         self.last_projection: Projection | None = None
         self.finished = False
+        self.stop_short = 0.0
 
     def reset(self) -> None:
         self.cursor = None
@@ -52,9 +53,14 @@ class PathTracker(Controller, abc.ABC):
     def reset_state(self) -> None:
         """Subclasses forget their own state (integrators)."""
 
-    def follow(self, path: Path, start_s: float | None = None) -> PathCursor:
-        """Start tracking ``path`` (from arc length ``start_s``, default: where the robot projects)."""
+    def follow(self, path: Path, start_s: float | None = None, *, stop_short: float = 0.0) -> PathCursor:
+        """Start tracking ``path`` (from arc length ``start_s``, default: where the robot projects).
+
+        ``stop_short``: brake as if the path ended this much earlier (a mission that ends within its goal
+        tolerance arrives there slowly instead of crossing into it at cruise speed), creeping on at
+        ``min_speed`` to the end."""
         self.reset()
+        self.stop_short = max(0.0, stop_short)
         self.cursor = PathCursor(densify(path.points, self.config.spacing))
         self._path_key = id(path)
         if start_s is not None:
@@ -88,7 +94,7 @@ class PathTracker(Controller, abc.ABC):
             self.finished = True
             self.reset_state()
             return VelocityCommand(inputs.stamp, 0.0, 0.0)
-        speed = self.cruise_speed(remaining)
+        speed = self.cruise_speed(max(remaining - self.stop_short, 0.0))
         v, w = self.steer(inputs, cursor, proj, speed)
         return self.limits.clamp(VelocityCommand(inputs.stamp, v, w))
 

@@ -13,6 +13,7 @@ from trenchbot.core.kinds import ControlInput
 from trenchbot.core.mapio import save_map
 from trenchbot.core.messages import Header, LaserScan, OccupancyGrid, Path, Pose2D, VelocityCommand
 from trenchbot.plugins.controllers.dwa import DwaResult
+from trenchbot.plugins.controllers.geometry import densify
 from trenchbot.plugins.controllers.obstacle_layer import ObstacleLayer
 from trenchbot.plugins.controllers.proposed import ProposedFusion
 from trenchbot.plugins.controllers.traditional import TraditionalFusion
@@ -281,3 +282,84 @@ def test_a_replan_sees_through_a_trail_the_map_kept_but_the_layer_saw_clear() ->
     assert cleared.data[row(0.625), col] == 100 and cleared.data[row(-0.625), 10] == 100  # the walls stay
     planner.close()
     fusion.close()
+
+
+# ----------------------------------------------------------------------------- back onto the global path
+
+
+def _policy_on_a_line(**params: Any) -> ProposedFusion:
+    from trenchbot.plugins.controllers.geometry import PathCursor
+
+    fusion = ProposedFusion({"goal": [8.0, 0.0], **params}, context=RuntimeContext())
+    fusion.configure()
+    points = densify(np.array([[0.0, 0.0], [8.0, 0.0]]), 0.05)
+    fusion.global_path = Path(Header(0.0, "map"), points)
+    fusion.global_cursor = PathCursor(points)
+    return fusion
+
+
+def _inputs(pose: Pose2D, obstacles: np.ndarray) -> ControlInput:
+    return ControlInput(5.0, pose, VelocityCommand(5.0, 0.2, 0.0), None, None, obstacles)
+
+
+def test_the_way_back_onto_the_path_is_a_straight_line_to_a_point_ahead_on_it() -> None:
+    fusion = _policy_on_a_line()
+    pose = Pose2D(3.0, 0.08, 0.0)  # a detour's end: 8 cm beside the path
+    join = fusion._rejoin(_inputs(pose, np.zeros((0, 2))), 3.0)
+    assert join is not None
+    path, s_join = join
+    assert s_join == pytest.approx(4.5)  # rejoin_distance 1.5 m ahead
+    pts = path.points
+    assert tuple(pts[0]) == pytest.approx((3.0, 0.08))
+    on_line = pts[pts[:, 0] <= 4.5 + 1e-9]
+    assert np.allclose(on_line[:, 1], 0.08 * (4.5 - on_line[:, 0]) / 1.5, atol=1e-9)  # straight to (4.5, 0)
+    assert np.allclose(pts[pts[:, 0] > 4.5 + 1e-9, 1], 0.0)  # then the rest of the global path
+    assert tuple(pts[-1]) == pytest.approx((8.0, 0.0))
+    # the straight line is ~h^2/2L longer than the path beside it; steering back at 0.4 m, several times that
+    length = float(np.sum(np.linalg.norm(np.diff(on_line, axis=0), axis=1)))
+    assert length - 1.5 == pytest.approx(0.08**2 / 3.0, rel=0.05)
+    fusion.close()
+
+
+def test_the_way_back_keeps_the_guards_margin_or_is_not_taken() -> None:
+    fusion = _policy_on_a_line()
+    pose = Pose2D(3.0, 0.08, 0.0)
+    # an obstacle just below the path 1.2 m ahead: a line to 4.5 m passes 0.15 m from it, inside width/2 + margin
+    post = np.array([[4.2, -0.1]])
+    join = fusion._rejoin(_inputs(pose, post), 3.0)
+    assert join is not None
+    _path, s_join = join
+    assert s_join == pytest.approx(3.75)  # halved: the line to 3.75 m keeps 0.17 m from it
+    # an obstacle right beside the robot: no straight way back; the tracker steers back at once
+    assert fusion._rejoin(_inputs(pose, np.array([[3.3, -0.05]])), 3.0) is None
+    assert _policy_on_a_line(rejoin_distance=0.0)._rejoin(_inputs(pose, np.zeros((0, 2))), 3.0) is None
+    fusion.close()
+
+
+def test_a_detour_ends_as_soon_as_the_path_ahead_is_free_again() -> None:
+    from trenchbot.plugins.controllers.navigation import Blockage
+    from trenchbot.plugins.controllers.pid_tracker import PidTracker
+
+    for resume_when_clear in (True, False):
+        fusion = _policy_on_a_line(resume_when_clear=resume_when_clear, local_reference=False)
+        tracker = PidTracker({}, context=fusion.context)
+        tracker.setup()
+        fusion.tracker_ctl = tracker  # type: ignore[assignment]
+        fusion.prior = _corridor_map()
+        pose = Pose2D(3.0, 0.08, 0.0)
+        fusion.pose = pose
+        box = np.array([[4.0, 0.0]])  # where the box was when the detour began; the layer has not seen it since
+        fusion.begin_episode(Blockage(box, 3.5, 4.6, (4.6, 0.0)))
+        fusion.mode = "avoid"
+        fusion.local_path = Path(Header(0.0, "map"), densify(np.array([[3.0, 0.08], [4.6, 0.0]]), 0.05))
+        if resume_when_clear:
+            command = fusion.navigate(_inputs(pose, np.zeros((0, 2))), 3.0)
+            assert fusion.mode == "track" and fusion.detours_cut_short == 1
+            assert fusion.track_path is not None and tuple(fusion.track_path.points[0]) == pytest.approx((3.0, 0.08))
+            assert command.linear > 0
+        else:
+            fusion.local = _StubLocal([(0.2, 0.0)], [1.0])  # type: ignore[assignment]
+            fusion.navigate(_inputs(pose, np.zeros((0, 2))), 3.0)
+            assert fusion.mode == "avoid" and fusion.detours_cut_short == 0
+        tracker.close()
+        fusion.close()

@@ -97,3 +97,29 @@ def test_a_tracker_needs_a_path_and_valid_parameters() -> None:
                                  Path(Header(0, "map"), np.array([[0.0, 0.0], [np.nan, 1.0]]))))
     with pytest.raises(ConfigError, match="min_lookahead"):
         PurePursuit({"min_lookahead": 2.0, "max_lookahead": 1.0}, context=RuntimeContext())
+
+
+def _speeds_to_the_end(stop_short: float) -> tuple[PidTracker, list[tuple[float, float]]]:
+    """(remaining path, commanded speed) each cycle of a pid-tracker on a 3 m line, ideal base."""
+    ctl = PidTracker({}, context=RuntimeContext())
+    ctl.setup()
+    path = Path(Header(0.0, "map"), np.array([[0.0, 0.0], [3.0, 0.0]]))
+    ctl.follow(path, stop_short=stop_short)
+    pose, vel, out = Pose2D(0.0, 0.0, 0.0), VelocityCommand(0.0, 0.0, 0.0), []
+    for k in range(400):
+        vel = ctl.compute(ControlInput(k * 0.1, pose, vel, path))
+        out.append((3.0 - pose.x, vel.linear))
+        if ctl.finished:
+            break
+        pose = Pose2D(pose.x + vel.linear * 0.1, 0.0, 0.0)
+    return ctl, out
+
+
+def test_stop_short_brakes_for_the_goal_circle_and_still_creeps_on_to_the_end() -> None:
+    plain, plain_speeds = _speeds_to_the_end(0.0)
+    short, short_speeds = _speeds_to_the_end(0.15)
+    assert plain.finished and short.finished  # no standstill short of the end: it creeps on
+    at_circle = [v for r, v in short_speeds if 0.15 <= r < 0.17]
+    assert at_circle and max(at_circle) < 0.1  # arriving at the goal circle slowly
+    assert min(v for r, v in short_speeds[:-1] if r < 0.15) >= 0.03 - 1e-9  # creeping inside it, then the stop
+    assert max(v for r, v in plain_speeds if 0.15 <= r < 0.25) == pytest.approx(0.2)  # plain: at cruise speed there

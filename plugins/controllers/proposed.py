@@ -67,10 +67,14 @@ class ProposedFusion(NavigationPolicy):
     def on_new_path(self, path: Path, t: float) -> None:
         self.mode = "track"
         self.local_path = None
+        self._follow(path)
+
+    def _follow(self, path: Path, start_s: float | None = None) -> None:
+        """Hand ``path`` to the tracker, braking for the goal circle (a tracker without ``follow`` is reset)."""
         self.track_path = path
         follow = getattr(self.tracker_ctl, "follow", None)
         if callable(follow):
-            follow(path, stop_short=self.config.goal_tolerance)
+            follow(path, start_s=start_s, stop_short=self.config.goal_tolerance)
         else:
             self.tracker_ctl.reset()
 
@@ -121,18 +125,13 @@ class ProposedFusion(NavigationPolicy):
         self.mode = "track"
         self.local_path = None
         assert self.global_path is not None
-        self.track_path = self.global_path
-        start_s: float | None = s_resume
         join = self._rejoin(inputs, s_resume)
-        if join is not None:
-            path, s_join = join
-            self.track_path, start_s = path, 0.0
-            self.episode_until_s = s_join  # back on the global path there: the detour episode ends
-        follow = getattr(self.tracker_ctl, "follow", None)
-        if callable(follow):
-            follow(self.track_path, start_s=start_s, stop_short=self.config.goal_tolerance)
-        else:
-            self.tracker_ctl.reset()
+        if join is None:
+            self._follow(self.global_path, s_resume)
+            return
+        path, s_join = join
+        self.episode_until_s = s_join  # back on the global path there: the detour episode ends
+        self._follow(path, 0.0)
 
     def _rejoin(self, inputs: ControlInput, s_resume: float) -> tuple[Path, float] | None:
         """The way back onto the global path: a straight line from the robot to the path point

@@ -754,8 +754,12 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if not touching.any():
             return None
         cluster = self._cluster(new, touching)
-        # the paper: delete the path points within one robot length of the obstacle
-        tree = cKDTree(cluster)
+        # the paper: delete the path points within one robot length of the obstacle on the path. The
+        # circle is centred on the cluster's points near the path, not on the tray or wall cells the
+        # cluster links to beyond them: a worker beside a tray line took the whole visible tray with it,
+        # and the local goal ran ahead of the robot as more of the tray was seen
+        near_path, _ = path_tree.query(cluster, distance_upper_bound=self.path_clearance)
+        tree = cKDTree(cluster[np.isfinite(near_path)])
         d_all, _ = tree.query(cursor.points, distance_upper_bound=self.robot.length)
         deleted = np.isfinite(d_all) & (cursor.s >= s)
         if not deleted.any():

@@ -6,7 +6,8 @@
   next ``obstacle_lookahead`` metres, every path point within one robot length of the obstacle is
   deleted; the first remaining point beyond them is the local goal;
 - **avoid**: DWA (the cheapest admissible rollout each cycle) drives from the robot to that local
-  goal, referenced to the straight segment between them;
+  goal, referenced to the straight segment between them (``local_reference``: to a path planned
+  around the obstacle instead);
 - on reaching the local goal (within ``local_goal_tolerance``, or once the robot's progress along
   the global path passes it) the tracker **resumes** the global path from there; it resumes from
   where the robot is as soon as no new obstacle lies on the path ahead any more
@@ -51,8 +52,8 @@ class ProposedFusion(NavigationPolicy):
             "allows) instead of steering back onto it at once; 0: at once, m"
         )
         local_reference: bool = Field(
-            True, description="reference DWA to a path planned around the obstacle on the obstacle layer "
-            "(false: the straight segment to the local goal)"
+            False, description="reference DWA to a path planned around the obstacle on the obstacle layer; false "
+            "(the default, the paper's wording): the straight segment to the local goal, DWA keeping its own margin"
         )
 
     config: Config

@@ -363,3 +363,20 @@ def test_a_detour_ends_as_soon_as_the_path_ahead_is_free_again() -> None:
             assert fusion.mode == "avoid" and fusion.detours_cut_short == 0
         tracker.close()
         fusion.close()
+
+
+def test_the_detour_circle_is_centred_on_the_obstacle_on_the_path_not_on_what_it_touches() -> None:
+    fusion = _policy_on_a_line()
+    fusion.pose = Pose2D(3.0, 0.0, 0.0)
+    worker = np.array([[x, y] for x in (3.95, 4.0, 4.05) for y in (-0.2, -0.25, -0.3, -0.35, -0.4)])
+    tray = np.array([[x, -0.425] for x in np.arange(4.0, 9.0, 0.05)])  # a cable tray the worker stands against
+    points = np.vstack((worker, tray))
+    fusion.confirmed_new_obstacles = lambda ignore_static=False: points  # type: ignore[method-assign]
+    blockage = fusion.find_blockage(3.0)
+    assert blockage is not None
+    assert len(blockage.points) == len(points)  # the tray belongs to the worker's cluster
+    # path points within one robot length (0.5 m) of the worker's points near the path (<= 0.25 m from it)
+    assert blockage.s_from == pytest.approx(4.0 - 0.05 - math.sqrt(0.5**2 - 0.2**2), abs=0.06)
+    assert blockage.s_to == pytest.approx(4.05 + math.sqrt(0.5**2 - 0.2**2), abs=0.06)  # not 9 m, past the tray
+    assert blockage.local_goal[0] < 5.0
+    fusion.close()

@@ -100,6 +100,14 @@ class NavigationConfig(PluginConfig):
     path_clearance: float | None = Field(
         None, gt=0, description="a new obstacle nearer the path than this blocks it, m; default width/2 + 0.1"
     )
+    side_structure: bool = Field(
+        True, description="without a prior map: the current SLAM map's cells beside the global path's corridor "
+        "(farther than path_clearance from it) are static too, not only the map the path was planned on",
+    )
+    side_corridor: float | None = Field(
+        None, gt=0, description="with side_structure: SLAM map cells nearer the global path than this stay out of "
+        "the static map (an obstacle on the path stays new however long it has been mapped), m; default width/2 + 0.05",
+    )
     static_margin: float = Field(0.1, ge=0, description="points this near a static map obstacle are not new, m")
     confirm_hits: float = Field(1.5, gt=0, description="log-odds a new obstacle cell needs before it counts")
     cluster_link: float = Field(0.15, gt=0, description="new-obstacle points this close belong to one obstacle, m")
@@ -187,6 +195,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
                 raise ConfigError(f"prior map {c.map!r} does not exist", source=self.instance_id, key_path="map")
             self.prior = load_map(path)
         self.path_clearance = c.path_clearance if c.path_clearance is not None else robot.width / 2 + 0.1
+        self.side_corridor = c.side_corridor if c.side_corridor is not None else robot.width / 2 + 0.05
         self.layer = ObstacleLayer(
             resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s,
             hold_s=c.layer_hold_s,
@@ -206,6 +215,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.plan_result: PlanResult | None = None
         self.static: StaticMask | None = None
         self._static_frame = Pose2D()  # pose of the static grid's frame in the planning frame
+        self._side_key: tuple[int, int] | None = None  # (SLAM map, path) the side-structure mask was built for
+        self._side_mask: StaticMask | None = None
         self.pose: Pose2D | None = None
         self.start_stamp: float | None = None
         self.finish_stamp: float | None = None
@@ -723,7 +734,47 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             )
         else:
             local = points
-        return points[~self.static.is_static(local)]
+        new = ~self.static.is_static(local)
+        if new.any() and self.prior is None and self.config.side_structure:
+            new[new] = ~self._side_structure(points[new])
+        return points[new]
+
+    def _side_structure(self, points: FloatArray) -> np.ndarray:
+        """Which planning-frame points the current SLAM map explains outside the global path's corridor.
+
+        The path was planned on the SLAM map of its time, which did not reach far down the trench; the
+        trays and walls seen since are not new obstacles. Only the SLAM map's occupied cells farther than
+        ``path_clearance`` from the global path count (with ``static_margin`` round them): what is on the
+        path stays new however long it has been mapped. After 20 m with the SLAM frame 0.1 m off
+        sideways, the bracket ends along the tray (seen by the depth camera only, 0.1 m in front of
+        the tray the LIDAR maps) read within ``path_clearance`` of the old path: a detour every metre."""
+        assert self.slam is not None and self.global_cursor is not None
+        grid = self.slam.map()
+        key = (id(grid), id(self.global_cursor))
+        if self._side_key != key:
+            self._side_key = key
+            self._side_mask = None
+            rows, cols = np.nonzero(grid.data >= 65)
+            if len(rows):
+                res = grid.resolution
+                gx, gy = grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res
+                f = self.origin
+                c, s = math.cos(f.yaw), math.sin(f.yaw)
+                cells = np.column_stack((f.x + c * gx - s * gy, f.y + s * gx + c * gy))
+                dist, _ = cKDTree(self.global_cursor.points).query(cells, distance_upper_bound=self.side_corridor)
+                side = ~np.isfinite(dist)
+                data = np.zeros_like(grid.data)
+                data[rows[side], cols[side]] = 100
+                side_grid = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id)
+                self._side_mask = StaticMask(side_grid, margin=self.config.static_margin)
+        if self._side_mask is None:
+            return np.zeros(len(points), dtype=bool)
+        f = self.origin
+        c, s = math.cos(-f.yaw), math.sin(-f.yaw)
+        local = np.column_stack(
+            (c * (points[:, 0] - f.x) - s * (points[:, 1] - f.y), s * (points[:, 0] - f.x) + c * (points[:, 1] - f.y))
+        )
+        return self._side_mask.is_static(local)
 
     def confirmed_new_obstacles(self, *, ignore_static: bool = False) -> FloatArray:
         """New obstacle cells seen often enough (``confirm_hits``), within the watch range.

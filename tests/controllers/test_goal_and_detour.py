@@ -380,3 +380,46 @@ def test_the_detour_circle_is_centred_on_the_obstacle_on_the_path_not_on_what_it
     assert blockage.s_to == pytest.approx(4.05 + math.sqrt(0.5**2 - 0.2**2), abs=0.06)  # not 9 m, past the tray
     assert blockage.local_goal[0] < 5.0
     fusion.close()
+
+
+class _MapOnlySlam:
+    """A SLAM stand-in that only has a map."""
+
+    def __init__(self, grid: OccupancyGrid) -> None:
+        self.grid = grid
+
+    def map(self) -> OccupancyGrid:
+        return self.grid
+
+
+def _slam_map(cells: list[tuple[float, float]]) -> OccupancyGrid:
+    res = 0.05
+    data = np.zeros((40, 200), dtype=np.int8)  # x from 0 to 10 m, y from -1 to 1 m
+    for x, y in cells:
+        data[int((y + 1.0) / res), int(x / res)] = 100
+    return OccupancyGrid(res, Pose2D(0.0, -1.0, 0.0), data)
+
+
+@pytest.mark.parametrize("side_structure", [True, False])
+def test_what_the_slam_map_has_beside_the_path_since_it_was_planned_is_not_new(side_structure: bool) -> None:
+    from trenchbot.plugins.controllers.obstacle_layer import StaticMask
+
+    fusion = _policy_on_a_line(side_structure=side_structure)
+    # planned on a map that had seen nothing down the trench
+    fusion.static = StaticMask(_slam_map([]), margin=fusion.config.static_margin)
+    fusion._static_frame = Pose2D()
+    tray = [(x, 0.375) for x in np.arange(6.0, 8.0, 0.05)]  # mapped since, 0.375 m beside the path
+    worker = [(5.0, 0.075), (5.05, 0.075)]  # mapped since too, but on the path
+    low_tray = [(x, 0.175) for x in np.arange(2.0, 3.0, 0.05)]  # nearer the path than width/2 + 0.05
+    fusion.slam = _MapOnlySlam(_slam_map(tray + worker + low_tray))  # type: ignore[assignment]
+    seen = np.array(
+        [[6.5, 0.29], [7.0, 0.29]]  # the depth camera's bracket ends, 8.5 cm in front of the mapped tray
+        + [[5.0, 0.08], [5.05, 0.08]]  # the worker
+        + [[2.5, 0.15]]  # in front of the low tray, on the path's corridor
+    )
+    new = fusion.new_obstacles(seen)
+    if side_structure:
+        assert new.tolist() == seen[2:].tolist()  # the bracket ends are static; the worker and the corridor are not
+    else:
+        assert new.tolist() == seen.tolist()
+    fusion.close()

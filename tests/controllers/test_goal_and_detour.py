@@ -413,9 +413,11 @@ def test_what_the_slam_map_has_beside_the_path_since_it_was_planned_is_not_new(s
     low_tray = [(x, 0.175) for x in np.arange(2.0, 3.0, 0.05)]  # nearer the path than width/2 + 0.05
     fusion.slam = _MapOnlySlam(_slam_map(tray + worker + low_tray))  # type: ignore[assignment]
     seen = np.array(
-        [[6.5, 0.29], [7.0, 0.29]]  # the depth camera's bracket ends, 8.5 cm in front of the mapped tray
-        + [[5.0, 0.08], [5.05, 0.08]]  # the worker
-        + [[2.5, 0.15]]  # in front of the low tray, on the path's corridor
+        [
+            [6.5, 0.29], [7.0, 0.29],  # the depth camera's bracket ends, 8.5 cm in front of the mapped tray
+            [5.0, 0.08], [5.05, 0.08],  # the worker
+            [2.5, 0.15],  # in front of the low tray, on the path's corridor
+        ]
     )
     new = fusion.new_obstacles(seen)
     if side_structure:

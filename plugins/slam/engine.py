@@ -274,6 +274,7 @@ class GraphSlamEngine:
         self.lidar_offset = np.zeros(3) if lidar_offset is None else np.asarray(lidar_offset, float)
         self.graph = PoseGraph()
         self.keyframes: list[Keyframe] = []
+        self._map_cache: tuple[int, int, LogOddsGrid] | None = None  # (optimisations, keyframes, grid) of build_map
         self.scans: list[ScanRecord] = []
         self.stats = EngineStats()
         self.imu = ImuTracker()
@@ -991,12 +992,22 @@ class GraphSlamEngine:
         return np.array([rec.stamp for rec in self.scans])
 
     def build_map(self) -> LogOddsGrid:
+        """The occupancy grid of every keyframe at its graph pose. Between optimisations the poses of
+        the keyframes already in it do not move, so the last grid is extended with the new keyframes
+        (the same grid, cell for cell, as a rebuild: the same scans in the same order); after one it
+        is rebuilt. The caller gets a copy."""
         cfg = self.config
-        grid = LogOddsGrid(cfg.map_resolution, max_hit_range=cfg.map_max_range)
-        for kf in self.keyframes:
+        cached = self._map_cache
+        if cached is None or cached[0] != self.stats.optimizations or cached[1] > len(self.keyframes):
+            grid = LogOddsGrid(cfg.map_resolution, max_hit_range=cfg.map_max_range)
+            start = 0
+        else:
+            grid, start = cached[2], cached[1]
+        for kf in self.keyframes[start:]:
             p = compose(self.graph.poses[kf.index], self.lidar_offset)
             grid.insert_scan(Pose2D(float(p[0]), float(p[1]), float(p[2])), kf.scan, no_hit=kf.dynamic)
-        return grid
+        self._map_cache = (self.stats.optimizations, len(self.keyframes), grid)
+        return grid.copy()
 
     def metrics(self) -> dict[str, Any]:
         s = self.stats

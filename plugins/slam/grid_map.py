@@ -35,6 +35,13 @@ class LogOddsGrid:
         self.logodds = np.zeros((block, block), dtype=np.float32)
         self.origin_cell = np.array([-block // 2, -block // 2])  # (col, row) of logodds[0, 0]
 
+    def copy(self) -> LogOddsGrid:
+        out = LogOddsGrid.__new__(LogOddsGrid)
+        out.__dict__.update(self.__dict__)
+        out.logodds = self.logodds.copy()
+        out.origin_cell = self.origin_cell.copy()
+        return out
+
     def _ensure(self, cols: np.ndarray, rows: np.ndarray) -> None:
         lo = np.array([cols.min(), rows.min()])
         hi = np.array([cols.max(), rows.max()])

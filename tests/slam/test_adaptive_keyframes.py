@@ -238,3 +238,32 @@ def test_slam_registers_a_fused_scans_registration_fusion(cls, monkeypatch) -> N
     assert seen and seen[0] is sharp
     slam.add_scan(FusedScan(make_scan(0.2, ranges), source))
     assert seen[-1] is not sharp and seen[-1].header.stamp == pytest.approx(0.2)
+
+
+def test_the_map_asked_for_after_every_scan_is_the_map_rebuilt_from_every_keyframe() -> None:
+    # between optimisations the map is extended with the new keyframes, not rebuilt (the closed loop asks
+    # for it every cycle); after one it is rebuilt, since the keyframes moved
+    slam = _make(AdaptiveSlam, loop_closure=False)
+    engine = slam.engine
+    compared = 0
+    for m in drive(_path(80), room_segments(), odom_scale=1.03):
+        _feed(slam, [m])
+        if not isinstance(m, LaserScan) or not engine.keyframes:
+            continue
+        served = engine.build_map()
+        engine._map_cache = None
+        rebuilt = engine.build_map()
+        assert np.array_equal(served.origin_cell, rebuilt.origin_cell)
+        assert np.array_equal(served.logodds, rebuilt.logodds)
+        compared += 1
+    assert compared >= 60 and len(engine.keyframes) >= 5
+    served.logodds[:] = 0.0  # the caller's copy: the engine's grid is not touched
+    assert np.array_equal(engine.build_map().logodds, rebuilt.logodds)
+    before = engine.graph.poses.copy()
+    engine.graph.poses[1:, 1] += 0.1  # an optimisation that moved every keyframe but the first
+    engine.stats.optimizations += 1
+    moved = engine.build_map()
+    engine._map_cache = None
+    assert np.array_equal(moved.logodds, engine.build_map().logodds)
+    assert not np.array_equal(moved.logodds, rebuilt.logodds)
+    engine.graph.poses[:] = before

@@ -215,7 +215,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.plan_result: PlanResult | None = None
         self.static: StaticMask | None = None
         self._static_frame = Pose2D()  # pose of the static grid's frame in the planning frame
-        self._side_key: tuple[int, int] | None = None  # (SLAM map, path) the side-structure mask was built for
+        self._side_source: tuple[OccupancyGrid, PathCursor] | None = None  # what the side mask was built from
         self._side_mask: StaticMask | None = None
         self.pose: Pose2D | None = None
         self.start_stamp: float | None = None
@@ -750,9 +750,9 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         the tray the LIDAR maps) read within ``path_clearance`` of the old path: a detour every metre."""
         assert self.slam is not None and self.global_cursor is not None
         grid = self.slam.map()
-        key = (id(grid), id(self.global_cursor))
-        if self._side_key != key:
-            self._side_key = key
+        src = self._side_source
+        if src is None or src[0] is not grid or src[1] is not self.global_cursor:
+            self._side_source = (grid, self.global_cursor)
             self._side_mask = None
             rows, cols = np.nonzero(grid.data >= 65)
             if len(rows):

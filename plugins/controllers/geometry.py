@@ -40,6 +40,14 @@ def to_body(points: FloatArray, pose: Pose2D) -> FloatArray:
     return np.column_stack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]))
 
 
+def to_parent(points: FloatArray, pose: Pose2D) -> FloatArray:
+    """Points in the frame of ``pose`` -> its parent frame (the inverse of :func:`to_body`)."""
+    if points.size == 0:
+        return np.zeros((0, 2))
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    return np.column_stack((pose.x + c * points[:, 0] - s * points[:, 1], pose.y + s * points[:, 0] + c * points[:, 1]))
+
+
 def validate_points(points: FloatArray, what: str = "path") -> FloatArray:
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if pts.shape[0] == 0:

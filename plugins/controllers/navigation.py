@@ -16,7 +16,8 @@ With ``end_run`` the policy ends the run itself (``context.request_stop``) ``end
 its mission is over, goal reached or given up; the reason shows as ``stop_reason`` in the summary.
 
 *New* obstacles are the layer's cells that the static map (the prior map, or the SLAM map the
-global path was planned on) does not explain. One that lies on the global path ahead starts an
+global path was planned on) does not explain, nor (``side_structure``, without a prior map) the
+current SLAM map's cells outside the global path's corridor. One that lies on the global path ahead starts an
 *obstacle episode*: the path points within one robot length of it are the detour zone, the first
 path point beyond it the local goal.
 """
@@ -47,7 +48,7 @@ from trenchbot.core.messages import (
     VelocityCommand,
 )
 from trenchbot.core.plugin import PluginConfig
-from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose
+from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose, to_body, to_parent
 from trenchbot.plugins.controllers.limits import MotionLimits
 from trenchbot.plugins.controllers.obstacle_layer import ObstacleLayer, StaticMask
 from trenchbot.plugins.controllers.safety import SafetyGuard
@@ -102,7 +103,7 @@ class NavigationConfig(PluginConfig):
     )
     side_structure: bool = Field(
         True, description="without a prior map: the current SLAM map's cells beside the global path's corridor "
-        "(farther than path_clearance from it) are static too, not only the map the path was planned on",
+        "(farther than side_corridor from it) are static too, not only the map the path was planned on",
     )
     side_corridor: float | None = Field(
         None, gt=0, description="with side_structure: SLAM map cells nearer the global path than this stay out of "
@@ -413,8 +414,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self._goal_lost = False
         pts = result.path.points
         if frame != Pose2D():
-            c, s = math.cos(frame.yaw), math.sin(frame.yaw)
-            pts = np.column_stack((frame.x + c * pts[:, 0] - s * pts[:, 1], frame.y + s * pts[:, 0] + c * pts[:, 1]))
+            pts = to_parent(pts, frame)
         pts = np.vstack(([pose.x, pose.y], pts[1:])) if len(pts) > 1 else np.vstack(([pose.x, pose.y], pts))
         self.global_path = Path(Header(t, "map"), pts)
         self.global_cursor = PathCursor(densify(pts, PATH_SPACING), search_ahead_m=1.0)
@@ -537,9 +537,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         """Which planning-frame points fall in an occupied cell of the current static map (False outside it)."""
         grid, frame = self.static_grid()
         if frame != Pose2D():
-            c, s = math.cos(-frame.yaw), math.sin(-frame.yaw)
-            dx, dy = points[:, 0] - frame.x, points[:, 1] - frame.y
-            points = np.column_stack((c * dx - s * dy, s * dx + c * dy))
+            points = to_body(points, frame)
         col = np.floor((points[:, 0] - grid.origin.x) / grid.resolution).astype(np.int64)
         row = np.floor((points[:, 1] - grid.origin.y) / grid.resolution).astype(np.int64)
         inside = (row >= 0) & (row < grid.height) & (col >= 0) & (col < grid.width)
@@ -568,10 +566,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if len(rows) == 0:
             return grid
         res = grid.resolution
-        gx = grid.origin.x + (cols + 0.5) * res
-        gy = grid.origin.y + (rows + 0.5) * res
-        c, s = math.cos(frame.yaw), math.sin(frame.yaw)
-        px, py = frame.x + c * gx - s * gy, frame.y + s * gx + c * gy
+        cells = np.column_stack((grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res))
+        px, py = to_parent(cells, frame).T
         lc = np.floor(px / layer.resolution).astype(np.int64) - layer.origin[0]
         lr = np.floor(py / layer.resolution).astype(np.int64) - layer.origin[1]
         inside = (lr >= 0) & (lr < layer.cells) & (lc >= 0) & (lc < layer.cells)
@@ -588,12 +584,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         new = self.new_obstacles(self.layer.occupied_points())
         data = grid.data.copy()
         if len(new):
-            local = np.column_stack(
-                (
-                    math.cos(-frame.yaw) * (new[:, 0] - frame.x) - math.sin(-frame.yaw) * (new[:, 1] - frame.y),
-                    math.sin(-frame.yaw) * (new[:, 0] - frame.x) + math.cos(-frame.yaw) * (new[:, 1] - frame.y),
-                )
-            )
+            local = to_body(new, frame)
             cols = np.floor((local[:, 0] - grid.origin.x) / grid.resolution).astype(np.int64)
             rows = np.floor((local[:, 1] - grid.origin.y) / grid.resolution).astype(np.int64)
             ok = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
@@ -727,24 +718,20 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if self.static is None or len(points) == 0:
             return points
         f = self._static_frame
-        if f != Pose2D():
-            c, s = math.cos(-f.yaw), math.sin(-f.yaw)
-            local = np.column_stack(
-                (c * (points[:, 0] - f.x) - s * (points[:, 1] - f.y), s * (points[:, 0] - f.x) + c * (points[:, 1] - f.y))
-            )
-        else:
-            local = points
+        local = to_body(points, f) if f != Pose2D() else points
         new = ~self.static.is_static(local)
         if new.any() and self.prior is None and self.config.side_structure:
-            new[new] = ~self._side_structure(points[new])
+            # without a prior map the static frame is the SLAM map's, so ``local`` is in its frame too
+            new[new] = ~self._side_structure(local[new])
         return points[new]
 
-    def _side_structure(self, points: FloatArray) -> np.ndarray:
-        """Which planning-frame points the current SLAM map explains outside the global path's corridor.
+    def _side_structure(self, local: FloatArray) -> np.ndarray:
+        """Which points (in the SLAM map's frame) the current SLAM map explains outside the global path's
+        corridor.
 
         The path was planned on the SLAM map of its time, which did not reach far down the trench; the
         trays and walls seen since are not new obstacles. Only the SLAM map's occupied cells farther than
-        ``path_clearance`` from the global path count (with ``static_margin`` round them): what is on the
+        ``side_corridor`` from the global path count (with ``static_margin`` round them): what is on the
         path stays new however long it has been mapped. After 20 m with the SLAM frame 0.1 m off
         sideways, the bracket ends along the tray (seen by the depth camera only, 0.1 m in front of
         the tray the LIDAR maps) read within ``path_clearance`` of the old path: a detour every metre."""
@@ -757,10 +744,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             rows, cols = np.nonzero(grid.data >= 65)
             if len(rows):
                 res = grid.resolution
-                gx, gy = grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res
-                f = self.origin
-                c, s = math.cos(f.yaw), math.sin(f.yaw)
-                cells = np.column_stack((f.x + c * gx - s * gy, f.y + s * gx + c * gy))
+                cells = np.column_stack((grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res))
+                cells = to_parent(cells, self.origin)  # the path is in the planning frame
                 dist, _ = cKDTree(self.global_cursor.points).query(cells, distance_upper_bound=self.side_corridor)
                 side = ~np.isfinite(dist)
                 data = np.zeros_like(grid.data)
@@ -768,12 +753,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
                 side_grid = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id)
                 self._side_mask = StaticMask(side_grid, margin=self.config.static_margin)
         if self._side_mask is None:
-            return np.zeros(len(points), dtype=bool)
-        f = self.origin
-        c, s = math.cos(-f.yaw), math.sin(-f.yaw)
-        local = np.column_stack(
-            (c * (points[:, 0] - f.x) - s * (points[:, 1] - f.y), s * (points[:, 0] - f.x) + c * (points[:, 1] - f.y))
-        )
+            return np.zeros(len(local), dtype=bool)
         return self._side_mask.is_static(local)
 
     def confirmed_new_obstacles(self, *, ignore_static: bool = False) -> FloatArray:

@@ -12,7 +12,8 @@ slam:
   type: adaptive
   params:
     loop_closure: false          # a straight trench has no loops: a false closure shortens the map
-    scale_min_samples: 2         # only its end walls pin the position along it: the two slip samples by the start
+    scale_estimator: anchored-runs  # the slip over runs measured against one submap each (docs/slam.md)
+    scale_min_samples: 2         # for scale_estimator=samples: only the end walls pin the axis, two samples by the start
 planner:
   type: forward-astar
   params: {unknown: free, cost_weight: 2.0, inscribed_radius: 0.2}

@@ -134,6 +134,18 @@ class EngineConfig(PluginConfig):
         True, description="fit a keyframe's normals within each scan source (LIDAR, depth), not across them")
     scale_samples: int = Field(15, ge=1, description="the scale is the median of the last this many samples")
     scale_min_samples: int = Field(3, ge=1, description="samples before the scale is applied")
+    scale_estimator: Literal["anchored-runs", "samples"] = Field(
+        "samples", description="anchored-runs: registered over odometry displacement across runs of anchoring "
+        "scans, each measured against the submap its run started on; samples: the median of scale_baseline_m "
+        "samples between consecutive anchors (session 8)")
+    scale_run_step_m: float = Field(
+        0.25, gt=0, description="anchored-runs: odometry travel between measurements of a run against its submap (m)")
+    scale_run_gap_s: float = Field(
+        0.35, gt=0, description="anchored-runs: a run ends when no scan anchored it for this long (s)")
+    scale_min_travel_m: float = Field(
+        1.0, gt=0, description="anchored-runs: anchored odometry travel before the scale is applied (m)")
+    scale_window_m: float = Field(
+        10.0, gt=0, description="anchored-runs: the scale is taken over the most recent runs, this much travel (m)")
     scale_limits: tuple[float, float] = Field((0.85, 1.15), description="the scale is clipped to this range")
     # front end
     min_range: float = Field(0.1, ge=0)
@@ -226,6 +238,18 @@ class Keyframe:
 
 
 @dataclass(slots=True)
+class _ScaleRun:
+    """A run of scans that anchor the position along the motion (see ``_measure_anchored_run``)."""
+
+    submap: PointSubmap  # what the run's first scan was registered against
+    pose0: np.ndarray
+    odom0: np.ndarray  # unscaled odometry at the first scan
+    last_t: float
+    registered: float = 0.0  # displacement from pose0 at the last measurement, against ``submap``
+    odometry: float = 0.0  # the unscaled odometry's over the same span
+
+
+@dataclass(slots=True)
 class ScanRecord:
     stamp: float
     keyframe: int  # -1 before the first keyframe
@@ -285,6 +309,8 @@ class GraphSlamEngine:
         self._odom_scale = 1.0
         self._scale_samples: list[float] = []
         self._scale_anchor: tuple[np.ndarray, np.ndarray] | None = None  # (pose, unscaled odometry)
+        self._scale_run: _ScaleRun | None = None
+        self._scale_runs: list[tuple[float, float]] = []  # (registered, odometry) displacement of ended runs
         self._last_pose: np.ndarray | None = None
         self._last_stamp: float | None = None
         self._last_odom: np.ndarray | None = None
@@ -449,7 +475,10 @@ class GraphSlamEngine:
                     result, limited = self._limit_weak_axis_correction(result, predicted, math.hypot(delta[0], delta[1]))
                     pose = result.pose
                 if cfg.odometry_scale and attitude is not None and odom is not None and not limited:
-                    self._sample_odometry_scale(t, pose, result.information)
+                    if cfg.scale_estimator == "samples":
+                        self._sample_odometry_scale(t, pose, result.information)
+                    else:
+                        self._measure_anchored_run(t, pose, result.information, pts, prior_info)
         if status in ("tilted", "failed"):
             if status == "failed":
                 self.stats.registration_failures += 1
@@ -489,6 +518,7 @@ class GraphSlamEngine:
             make_kf = True
             self.stats.submap_restarts += 1
             self._scale_anchor = None
+            self._end_scale_run()
         if status == "registered" and self._steady_reanchor:
             make_kf = True  # the slope's attitude becomes the tilt test's reference
         self._travelled += math.hypot(delta[0], delta[1])
@@ -647,8 +677,7 @@ class GraphSlamEngine:
         shows nothing along its axis.
         """
         cfg = self.config
-        u = np.array([math.cos(pose[2]), math.sin(pose[2])])
-        if float(u @ information[:2, :2] @ u) < cfg.scale_anchor_info:
+        if self._along_motion_information(pose, information) < cfg.scale_anchor_info:
             return
         odom = self.odometry_at(t, unscaled=True)
         if odom is None:
@@ -666,6 +695,73 @@ class GraphSlamEngine:
         if len(self._scale_samples) >= cfg.scale_min_samples:
             lo, hi = cfg.scale_limits
             self._odom_scale = float(np.clip(np.median(self._scale_samples), lo, hi))
+
+    def _along_motion_information(self, pose: np.ndarray, information: np.ndarray) -> float:
+        u = np.array([math.cos(pose[2]), math.sin(pose[2])])
+        return float(u @ information[:2, :2] @ u)
+
+    def _measure_anchored_run(self, t: float, pose: np.ndarray, information: np.ndarray, pts: np.ndarray,
+                              prior_info: np.ndarray) -> None:
+        """Estimate the odometry's scale over runs of scans that pin the position along the motion.
+
+        A run starts at a registered scan whose information along the motion is at least
+        ``scale_anchor_info`` (an end wall, an obstacle, a bracket in range) and keeps the submap it
+        was registered against. Every ``scale_run_step_m`` of odometry the scan is registered
+        against that same submap again: the displacement from the run's start is then measured
+        against the same surfaces at both ends. The scan-to-submap pose cannot be used for this:
+        keyframes are added as the robot drives, each with its registration error, and the submap
+        the pose is pinned to drifts with them (a centimetre over a 2 m run, measured on Table 2:
+        1 % of scale). A run ends when a scan no longer anchors it (or none did for
+        ``scale_run_gap_s``): the robot left the surfaces' reach. The scale is the registered over
+        the odometry displacement, summed over the most recent runs up to ``scale_window_m`` of
+        travel (a length-weighted mean), applied once ``scale_min_travel_m`` of anchored travel is in.
+        """
+        cfg = self.config
+        run = self._scale_run
+        if run is not None and t - run.last_t > cfg.scale_run_gap_s:
+            self._end_scale_run()
+            run = None
+        anchored = self._along_motion_information(pose, information) >= cfg.scale_anchor_info
+        odom = self.odometry_at(t, unscaled=True)
+        if not anchored or odom is None or self._submap is None:
+            self._end_scale_run()
+            return
+        if run is None:
+            self._scale_run = _ScaleRun(self._submap, pose.copy(), odom, t)
+            return
+        run.last_t = t
+        moved = float(np.hypot(*(odom[:2] - run.odom0[:2])))
+        if moved - run.odometry < cfg.scale_run_step_m:
+            return
+        result = self._icp(pts, run.submap, pose, pose, prior_info)
+        if (result.inlier_fraction < cfg.min_inlier_fraction
+                or self._along_motion_information(result.pose, result.information) < cfg.scale_anchor_info):
+            self._end_scale_run()  # the run's surfaces are out of reach: its last measurement stands
+            return
+        run.registered = float(np.hypot(*(result.pose[:2] - run.pose0[:2])))
+        run.odometry = moved
+        self._update_scale()
+
+    def _end_scale_run(self) -> None:
+        run, self._scale_run = self._scale_run, None
+        if run is not None and run.odometry > 0:
+            self._scale_runs.append((run.registered, run.odometry))
+            self._update_scale()
+
+    def _update_scale(self) -> None:
+        cfg = self.config
+        runs = list(self._scale_runs)
+        if self._scale_run is not None and self._scale_run.odometry > 0:
+            runs.append((self._scale_run.registered, self._scale_run.odometry))
+        registered = odometry = 0.0
+        for reg, odo in reversed(runs):
+            if odometry >= cfg.scale_window_m:
+                break
+            registered += reg
+            odometry += odo
+        if odometry >= cfg.scale_min_travel_m:
+            lo, hi = cfg.scale_limits
+            self._odom_scale = float(np.clip(registered / odometry, lo, hi))
 
     def _limit_weak_axis_correction(self, result: Any, predicted: np.ndarray, step: float) -> tuple[Any, bool]:
         """Along a trench's weak axis, trust the wheels over a sudden pull of the scan.
@@ -959,6 +1055,7 @@ class GraphSlamEngine:
         if len(self.graph) < 2:
             return
         self._scale_anchor = None  # the anchor's pose moves with the graph
+        self._end_scale_run()
         last = self.keyframes[-1].index
         before = self.graph.poses[last].copy()
         report = self.graph.optimize(iterations=iterations, backend=self.config.backend)
@@ -1028,7 +1125,8 @@ class GraphSlamEngine:
             "axial_limited": s.axial_limited,
             "submap_restarts": s.submap_restarts,
             "odometry_scale": self._odom_scale,
-            "odometry_scale_samples": len(self._scale_samples),
+            "odometry_scale_samples": len(self._scale_samples) + len(self._scale_runs) + (self._scale_run is not None),
+            "odometry_scale_travel_m": sum(o for _, o in self._scale_runs) + (self._scale_run.odometry if self._scale_run else 0.0),
             "dynamic_returns": s.dynamic_returns,
             "floor_points_dropped": s.floor_points,
             "loop_attempts": s.loop_attempts,

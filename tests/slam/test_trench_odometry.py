@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from trenchbot.core.messages import ImuSample, LaserScan, Pose2D, WheelOdometry
 from trenchbot.plugins.slam.adaptive import AdaptiveSlam
 
@@ -50,17 +51,23 @@ def _end_wall_then_nothing(odom_scale: float, **params) -> tuple[float, dict]:
     return slam.trajectory()[-1].pose.x - (poses[-1].x - poses[0].x), slam.metrics()
 
 
-def test_the_odometry_scale_is_learnt_where_an_end_wall_pins_the_axis() -> None:
+@pytest.mark.parametrize("estimator", ["anchored-runs", "samples"])
+def test_the_odometry_scale_is_learnt_where_an_end_wall_pins_the_axis(estimator: str) -> None:
     # the tracks slip: the odometry reads 4 % long. This 1-degree scanner puts half the simulated
     # RPLIDAR's beams on the wall (a quarter of the information at half the distance), and the
     # wall pins the axis for the first 2.5 m only: lower anchor threshold, shorter baseline
-    error, metrics = _end_wall_then_nothing(1.04, scale_anchor_info=5.0e3, scale_baseline_m=0.5)
-    assert metrics["odometry_scale_samples"] >= 3
+    error, metrics = _end_wall_then_nothing(1.04, scale_anchor_info=5.0e3, scale_baseline_m=0.5,
+                                            scale_estimator=estimator)
+    if estimator == "samples":
+        assert metrics["odometry_scale_samples"] >= 3
+    else:  # one run, from the start until the wall leaves the scanner's reach
+        assert metrics["odometry_scale_samples"] >= 1
+        assert metrics["odometry_scale_travel_m"] > 2.0
     assert abs(metrics["odometry_scale"] - 1 / 1.04) < 0.01
     assert abs(error) < 0.15, f"final pose {error:+.3f} m off"
     # the check can fail: without the estimate the 13 m beyond the wall's reach come out 4 % long
     error_off, metrics_off = _end_wall_then_nothing(1.04, scale_anchor_info=5.0e3, scale_baseline_m=0.5,
-                                                     odometry_scale=False)
+                                                     scale_estimator=estimator, odometry_scale=False)
     assert metrics_off["odometry_scale"] == 1.0
     assert error_off > 0.4
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from trenchbot.core.messages import ImuSample, LaserScan, Pose2D, WheelOdometry
 from trenchbot.plugins.slam.adaptive import AdaptiveSlam
+from trenchbot.plugins.slam.engine import EngineConfig, GraphSlamEngine
 
 from .synthetic import cast, corridor_segments, drive, make_scan, room_segments
 from .test_adaptive_keyframes import _feed, _make
@@ -70,6 +71,20 @@ def test_the_odometry_scale_is_learnt_where_an_end_wall_pins_the_axis(estimator:
                                                      scale_estimator=estimator, odometry_scale=False)
     assert metrics_off["odometry_scale"] == 1.0
     assert error_off > 0.4
+
+
+def test_the_anchored_runs_scale_is_length_weighted_over_the_most_recent_window() -> None:
+    engine = GraphSlamEngine(EngineConfig(scale_estimator="anchored-runs", scale_window_m=4.0, scale_min_travel_m=1.0))
+    engine._scale_runs = [(0.45, 0.5)]  # 0.5 m of anchored travel: not enough to apply
+    engine._update_scale()
+    assert engine._odom_scale == 1.0
+    engine._scale_runs.append((1.96, 2.0))  # the ratio of the sums, not the mean of the ratios
+    engine._update_scale()
+    assert engine._odom_scale == pytest.approx(2.41 / 2.5)
+    # runs beyond the 4 m window are dropped: the slip of the floor the robot is on now
+    engine._scale_runs += [(0.99, 1.0)] * 4
+    engine._update_scale()
+    assert engine._odom_scale == pytest.approx(0.99)
 
 
 def test_a_pull_along_the_axis_is_limited_per_scan() -> None:

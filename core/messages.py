@@ -393,6 +393,11 @@ class OccupancyGrid:
             self.origin.y + (row + 0.5) * self.resolution,
         )
 
+    def cell_centres(self, rows: npt.NDArray[np.integer], cols: npt.NDArray[np.integer]) -> FloatArray:
+        """World coordinates of the centres of cells (rows[k], cols[k]): :meth:`cell_to_world` for arrays, (N, 2)."""
+        return np.column_stack((self.origin.x + (cols + 0.5) * self.resolution,
+                                self.origin.y + (rows + 0.5) * self.resolution))
+
     def in_bounds(self, row: int, col: int) -> bool:
         return 0 <= row < self.height and 0 <= col < self.width
 

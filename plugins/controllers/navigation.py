@@ -517,9 +517,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         data[unknown] = 0
         if unknown.any():
             rows, cols = np.nonzero(unknown)
-            pts = np.column_stack(
-                (grid.origin.x + (cols + 0.5) * grid.resolution, grid.origin.y + (rows + 0.5) * grid.resolution)
-            )
+            pts = grid.cell_centres(rows, cols)
             static = self._static_occupied(pts)
             data[rows[static], cols[static]] = 100
         local = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
@@ -561,13 +559,10 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         from scipy.ndimage import binary_erosion
 
         seen_free = binary_erosion(seen_free, structure=np.ones((3, 3), dtype=bool), border_value=False)
-        occupied = grid.data >= 65
-        rows, cols = np.nonzero(occupied)
+        rows, cols = np.nonzero(grid.occupied_mask())
         if len(rows) == 0:
             return grid
-        res = grid.resolution
-        cells = np.column_stack((grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res))
-        px, py = to_parent(cells, frame).T
+        px, py = to_parent(grid.cell_centres(rows, cols), frame).T
         lc = np.floor(px / layer.resolution).astype(np.int64) - layer.origin[0]
         lr = np.floor(py / layer.resolution).astype(np.int64) - layer.origin[1]
         inside = (lr >= 0) & (lr < layer.cells) & (lc >= 0) & (lc < layer.cells)
@@ -741,11 +736,9 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if src is None or src[0] is not grid or src[1] is not self.global_cursor:
             self._side_source = (grid, self.global_cursor)
             self._side_mask = None
-            rows, cols = np.nonzero(grid.data >= 65)
+            rows, cols = np.nonzero(grid.occupied_mask())
             if len(rows):
-                res = grid.resolution
-                cells = np.column_stack((grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res))
-                cells = to_parent(cells, self.origin)  # the path is in the planning frame
+                cells = to_parent(grid.cell_centres(rows, cols), self.origin)  # the path is in the planning frame
                 dist, _ = cKDTree(self.global_cursor.points).query(cells, distance_upper_bound=self.side_corridor)
                 side = ~np.isfinite(dist)
                 data = np.zeros_like(grid.data)

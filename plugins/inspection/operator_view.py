@@ -294,12 +294,11 @@ class OperatorView(Observer):
             grid = slam.map()
         except Exception:
             return
-        rows, cols = np.nonzero(grid.data >= 65)
+        rows, cols = np.nonzero(grid.occupied_mask())
         if rows.size == 0:
             return
-        res = grid.resolution
-        pts = np.column_stack((grid.origin.x + (cols + 0.5) * res, grid.origin.y + (rows + 0.5) * res))
-        self.rec.log("map/occupied", self.rr.Points2D(_flip(pts), radii=res / 2, colors=(40, 40, 40)))
+        pts = grid.cell_centres(rows, cols)
+        self.rec.log("map/occupied", self.rr.Points2D(_flip(pts), radii=grid.resolution / 2, colors=(40, 40, 40)))
 
     def _log_status(self, *, force: bool = False, final: str = "") -> None:
         t = self._latest_time()

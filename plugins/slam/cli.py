@@ -171,10 +171,10 @@ def interpolate_pose(gt: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def map_extent(grid: OccupancyGrid, origin: np.ndarray, axis: np.ndarray, *, threshold: int = 65) -> float:
     """Length of the occupied cells along ``axis`` through ``origin`` (0.5 to 99.5 percentile)."""
-    rows, cols = np.nonzero(grid.data >= threshold)
+    rows, cols = np.nonzero(grid.occupied_mask(threshold))
     if rows.size < 10:
         return float("nan")
-    xy = np.column_stack((grid.origin.x + (cols + 0.5) * grid.resolution, grid.origin.y + (rows + 0.5) * grid.resolution))
+    xy = grid.cell_centres(rows, cols)
     s = (xy - origin) @ axis
     lo, hi = np.percentile(s, [0.5, 99.5])
     return float(hi - lo)

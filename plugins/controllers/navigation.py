@@ -717,19 +717,23 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         new = ~self.static.is_static(local)
         if new.any() and self.prior is None and self.config.side_structure:
             # without a prior map the static frame is the SLAM map's, so ``local`` is in its frame too
-            new[new] = ~self._side_structure(local[new])
+            new[new] = ~self._side_structure(local[new], points[new])
         return points[new]
 
-    def _side_structure(self, local: FloatArray) -> np.ndarray:
-        """Which points (in the SLAM map's frame) the current SLAM map explains outside the global path's
-        corridor.
+    def _side_structure(self, local: FloatArray, points: FloatArray) -> np.ndarray:
+        """Which points (``local`` in the SLAM map's frame, ``points`` in the planning frame) the current
+        SLAM map explains outside the global path's corridor.
 
         The path was planned on the SLAM map of its time, which did not reach far down the trench; the
         trays and walls seen since are not new obstacles. Only the SLAM map's occupied cells farther than
         ``side_corridor`` from the global path count (with ``static_margin`` round them): what is on the
         path stays new however long it has been mapped. After 20 m with the SLAM frame 0.1 m off
         sideways, the bracket ends along the tray (seen by the depth camera only, 0.1 m in front of
-        the tray the LIDAR maps) read within ``path_clearance`` of the old path: a detour every metre."""
+        the tray the LIDAR maps) read within ``path_clearance`` of the old path: a detour every metre.
+        A point inside the corridor is never side structure, whatever lies within ``static_margin`` of
+        it: a worker standing at the corridor's edge, mapped since, had its cells beyond the edge make
+        its near face static, and the detours round it began and ended with single cells of that face
+        (table 2, 30 m pair 0 repeat 1: five detours, then DWA stuck beside the worker for 14 s)."""
         assert self.slam is not None and self.global_cursor is not None
         grid = self.slam.map()
         src = self._side_source
@@ -747,7 +751,11 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
                 self._side_mask = StaticMask(side_grid, margin=self.config.static_margin)
         if self._side_mask is None:
             return np.zeros(len(local), dtype=bool)
-        return self._side_mask.is_static(local)
+        side = self._side_mask.is_static(local)
+        if side.any():
+            inside, _ = cKDTree(self.global_cursor.points).query(points[side], distance_upper_bound=self.side_corridor)
+            side[side] = ~np.isfinite(inside)
+        return side
 
     def confirmed_new_obstacles(self, *, ignore_static: bool = False) -> FloatArray:
         """New obstacle cells seen often enough (``confirm_hits``), within the watch range.

@@ -411,17 +411,22 @@ def test_what_the_slam_map_has_beside_the_path_since_it_was_planned_is_not_new(s
     tray = [(x, 0.375) for x in np.arange(6.0, 8.0, 0.05)]  # mapped since, 0.375 m beside the path
     worker = [(5.0, 0.075), (5.05, 0.075)]  # mapped since too, but on the path
     low_tray = [(x, 0.175) for x in np.arange(2.0, 3.0, 0.05)]  # nearer the path than width/2 + 0.05
-    fusion.slam = _MapOnlySlam(_slam_map(tray + worker + low_tray))  # type: ignore[assignment]
+    # a worker standing at the corridor's edge (width/2 + 0.05 = 0.2 m), mapped since: the cells of
+    # its far side lie beyond the edge, its near face within static_margin of them
+    edge_worker = [(4.0, 0.225), (4.0, 0.275), (4.05, 0.225)]
+    fusion.slam = _MapOnlySlam(_slam_map(tray + worker + low_tray + edge_worker))  # type: ignore[assignment]
     seen = np.array(
         [
             [6.5, 0.29], [7.0, 0.29],  # the depth camera's bracket ends, 8.5 cm in front of the mapped tray
             [5.0, 0.08], [5.05, 0.08],  # the worker
             [2.5, 0.15],  # in front of the low tray, on the path's corridor
+            [4.0, 0.18],  # the edge worker's near face, inside the corridor
         ]
     )
     new = fusion.new_obstacles(seen)
     if side_structure:
-        assert new.tolist() == seen[2:].tolist()  # the bracket ends are static; the worker and the corridor are not
+        # the bracket ends are static; the workers and the corridor are not
+        assert new.tolist() == seen[2:].tolist()
     else:
         assert new.tolist() == seen.tolist()
     fusion.close()

@@ -218,6 +218,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self._static_frame = Pose2D()  # pose of the static grid's frame in the planning frame
         self._side_source: tuple[OccupancyGrid, PathCursor] | None = None  # what the side mask was built from
         self._side_mask: StaticMask | None = None
+        self._side_path: cKDTree | None = None  # the global path's points, for the corridor tests
         self.pose: Pose2D | None = None
         self.start_stamp: float | None = None
         self.finish_stamp: float | None = None
@@ -740,20 +741,21 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if src is None or src[0] is not grid or src[1] is not self.global_cursor:
             self._side_source = (grid, self.global_cursor)
             self._side_mask = None
+            self._side_path = cKDTree(self.global_cursor.points)
             rows, cols = np.nonzero(grid.occupied_mask())
             if len(rows):
                 cells = to_parent(grid.cell_centres(rows, cols), self.origin)  # the path is in the planning frame
-                dist, _ = cKDTree(self.global_cursor.points).query(cells, distance_upper_bound=self.side_corridor)
+                dist, _ = self._side_path.query(cells, distance_upper_bound=self.side_corridor)
                 side = ~np.isfinite(dist)
                 data = np.zeros_like(grid.data)
                 data[rows[side], cols[side]] = 100
                 side_grid = OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id)
                 self._side_mask = StaticMask(side_grid, margin=self.config.static_margin)
-        if self._side_mask is None:
+        if self._side_mask is None or self._side_path is None:
             return np.zeros(len(local), dtype=bool)
         side = self._side_mask.is_static(local)
         if side.any():
-            inside, _ = cKDTree(self.global_cursor.points).query(points[side], distance_upper_bound=self.side_corridor)
+            inside, _ = self._side_path.query(points[side], distance_upper_bound=self.side_corridor)
             side[side] = ~np.isfinite(inside)
         return side
 

@@ -12,7 +12,7 @@ points:
   - {setting: fixed-keyframe, slam: fixed-keyframe}
   - {setting: kiss-icp, slam: kiss-icp}
   - {setting: dead-reckoning, slam: dead-reckoning}
-seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29]
 metrics:
   - {name: ground_truth.ate_m, label: ATE, unit: m, better: lower}
   - {name: ground_truth.map_length_error, label: map length error, better: none}

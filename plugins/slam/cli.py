@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from trenchbot.core.errors import ConfigError, LogFormatError, SlamError
+from trenchbot.core.fileio import atomic_savefig, atomic_write_text
 from trenchbot.core.mapio import save_map
 from trenchbot.core.messages import LaserScan, OccupancyGrid, Pose2D, stamp_of
 from trenchbot.plugins.slam.evaluation import (
@@ -101,6 +102,7 @@ def run_log(
             raise LogFormatError(error)
         raise SlamError(f"run of {log} failed: {error}")
     device = runtime.instances["log"]
+    _require_usable_scan(log, device)
     engine_slam = runtime.slam
     assert engine_slam is not None
     finish = getattr(engine_slam, "finish", None)
@@ -136,8 +138,23 @@ def run_log(
         out.mkdir(parents=True, exist_ok=True)
         write_tum(out / "trajectory.tum", stamps, poses)
         save_map(grid, out / "map.yaml")
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_json_default))
+        atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default))
     return metrics
+
+
+def _require_usable_scan(log: Path, device: Any) -> None:
+    """:class:`LogFormatError` when the replayed log held no laser scan with a valid range (docs/slam.md)."""
+    messages = getattr(device, "messages", None)
+    if messages is None:
+        return
+    scans = [m for m in messages if isinstance(m, LaserScan)]
+    if not any(np.isfinite(np.asarray(m.ranges, dtype=np.float64)).any() for m in scans):
+        first = ""
+        stats = _input_stats(device)
+        problems = stats.get("first_skipped") or stats.get("first_problems") or []
+        if problems:
+            first = f"; first problem: {problems[0]}"
+        raise LogFormatError(f"{log}: no usable laser scan: {len(scans)} scans, none with a valid range{first}")
 
 
 def _json_default(value: Any) -> Any:
@@ -312,7 +329,7 @@ def record_rough_bag(out: Path, *, duration: float = 160.0, seed: int = 0) -> Pa
 
     out.parent.mkdir(parents=True, exist_ok=True)
     world = out.parent / "rough-30.yaml"
-    world.write_text(ROUGH_WORLD)
+    atomic_write_text(world, ROUGH_WORLD)
     cmd = [sys.executable, "-m", "trenchbot.core.cli", "sim", "record", "--world", str(world),
            "--duration", str(duration), "--out", str(out), "--seed", str(seed), "--no-ir", "--depth-rate", "1"]
     done = subprocess.run(cmd, capture_output=True, text=True)
@@ -443,10 +460,10 @@ def run_fig13_suite(out: Path, *, bag: Path | None = None, fine: bool = True, ba
     if outcome.interrupted:
         return outcome, None, used_bag
     rows = fig13_rows(out)
-    (out / "fig13.json").write_text(json.dumps({"bag": str(used_bag), "rows": rows}, indent=2, default=_json_default))
+    atomic_write_text(out / "fig13.json", json.dumps({"bag": str(used_bag), "rows": rows}, indent=2, default=_json_default))
     lines = [",".join(FIG13_COLUMNS)]
     lines += [",".join(_csv_cell(r[h]) for h in FIG13_COLUMNS) for r in rows]
-    (out / "fig13.csv").write_text("\n".join(lines) + "\n")
+    atomic_write_text(out / "fig13.csv", "\n".join(lines) + "\n")
     _plot_fig13(rows, out / "fig13.png")
     return outcome, rows, used_bag
 
@@ -506,5 +523,5 @@ def _plot_fig13(rows: list[dict[str, Any]], path: Path) -> None:
     axes[1].set_xticks(x, labels, rotation=70, fontsize=8)
     fig.suptitle("Figure 13: adaptive keyframe parameters (theta deg / tau m / K)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)

@@ -10,9 +10,16 @@ Supported lines (CARMEN 0.7 ``logger`` format, one message per line, whitespace 
 - ``ODOM x y theta tv rv accel timestamp host logger_timestamp``.
 
 Comments (``#``), ``PARAM``, ``SYNC`` and other message types are skipped. A line that does not
-parse (truncated, non-numeric, non-finite pose, time going backwards, an empty scan) is skipped
-and counted, with its line number, in :class:`CarmenStats`; with ``strict=True`` it raises a
+parse (truncated, non-numeric, non-finite pose, time going backwards, an empty scan, or a field
+count that does not match its declared number of readings) is skipped and counted, with its line
+number, in :class:`CarmenStats`; with ``strict=True`` it raises a
 :class:`~trenchbot.core.errors.LogFormatError` naming the file and line instead.
+
+Field counts are exact: after the readings (and remissions) a line holds its numeric fields and
+then either ``host logger_timestamp`` or nothing (the older format without them). A FLASER line
+that declares 360 readings but carries 361 values is therefore refused instead of reading its
+pose and stamp from range values. :func:`read_carmen` raises when the log holds no laser scan, or
+no scan with at least one valid range (an all-NaN log).
 """
 
 from __future__ import annotations
@@ -40,6 +47,31 @@ class _BadLine(Exception):
     """Internal: one line failed to parse (message says why)."""
 
 
+class _FieldCount(_BadLine):
+    """Internal: the line's field count does not match its declared number of readings."""
+
+
+def _tail(tokens: Sequence[str], start: int, numeric: int, kind: str, n: int, what: str) -> list[str]:
+    """The ``numeric`` fields after the readings; the line may end there or carry ``host logger_timestamp``
+    (a host name, which is not a number, then a number).
+
+    Any other number of trailing fields, or a line that ends in a non-number where its logger
+    timestamp (or, in the older format, its stamp) belongs, means the declared count ``n`` does
+    not match the line: :class:`_FieldCount` with both counts.
+    """
+    rest = len(tokens) - start
+    if rest == numeric + 2 and not _is_float(tokens[-2]) and _is_float(tokens[-1]):
+        return list(tokens[start : start + numeric])
+    if rest == numeric and all(_is_float(t) for t in tokens[start:]):
+        return list(tokens[start:])
+    if rest < numeric:
+        raise _BadLine(f"{kind} truncated: {len(tokens)} fields, needs {start + numeric} for {n} {what}")
+    raise _FieldCount(
+        f"{kind} declares {n} {what} but has {len(tokens)} fields: expected {start + numeric} numeric fields, "
+        f"or {start + numeric + 2} ending in a host name and a numeric logger timestamp"
+    )
+
+
 @dataclass
 class CarmenStats:
     """What the parser saw: counts per message type and every skipped line (line number, reason)."""
@@ -49,6 +81,10 @@ class CarmenStats:
     skipped: list[tuple[int, str]] = field(default_factory=list)
     ignored_types: Counter[str] = field(default_factory=Counter)
     invalid_ranges: int = 0
+    #: lines whose number of fields does not match their declared number of readings
+    field_count_mismatches: int = 0
+    #: scans read whose every range is invalid (NaN, inf, negative or at least ``no_return_m``)
+    scans_without_returns: int = 0
 
     @property
     def warnings(self) -> int:
@@ -62,6 +98,8 @@ class CarmenStats:
             "first_skipped": [f"line {n}: {why}" for n, why in self.skipped[:5]],
             "ignored_types": dict(self.ignored_types),
             "non_finite_ranges": self.invalid_ranges,
+            "field_count_mismatches": self.field_count_mismatches,
+            "scans_without_returns": self.scans_without_returns,
         }
 
 
@@ -126,6 +164,8 @@ class CarmenParser:
             try:
                 record = self.parse_line(line, number)
             except _BadLine as exc:
+                if isinstance(exc, _FieldCount):
+                    self.stats.field_count_mismatches += 1
                 self._skip(number, str(exc))
                 continue
             if record is None:
@@ -167,6 +207,11 @@ class CarmenParser:
         ranges[bad | (values >= self.no_return_m) | (values < 0)] = np.nan
         return ranges
 
+    def _count_returns(self, scan: LaserScan) -> LaserScan:
+        if not np.isfinite(scan.ranges).any():
+            self.stats.scans_without_returns += 1
+        return scan
+
     def _scan(self, stamp: float, ranges: np.ndarray, angle_min: float, fov: float, max_range: float) -> LaserScan:
         n = ranges.size
         if n == 0:
@@ -186,13 +231,11 @@ class CarmenParser:
 
     def _flaser(self, tokens: list[str], number: int) -> CarmenRecord:
         n = _count(tokens, 1, "number of readings")
-        need = 2 + n + 6 + 1
-        if len(tokens) < need:
-            raise _BadLine(f"FLASER truncated: {len(tokens)} fields, needs {need} for {n} readings")
+        tail = _tail(tokens, 2 + n, 7, "FLASER", n, "readings")
         values = _floats(tokens[2 : 2 + n], "range")
-        pose = _finite(_floats(tokens[2 + n : 2 + n + 7], "pose/odometry/timestamp"), "pose/odometry/timestamp")
+        pose = _finite(_floats(tail, "pose/odometry/timestamp"), "pose/odometry/timestamp")
         stamp = float(pose[6])
-        scan = self._scan(stamp, self._ranges(values), -math.pi / 2, math.pi, self.no_return_m - 1e-3)
+        scan = self._count_returns(self._scan(stamp, self._ranges(values), -math.pi / 2, math.pi, self.no_return_m - 1e-3))
         odom = WheelOdometry(Header(stamp, "odom"), Pose2D(pose[3], pose[4], pose[5]), 0.0, 0.0)
         return CarmenRecord(stamp, number, scan, odom)
 
@@ -202,24 +245,30 @@ class CarmenParser:
             raise _BadLine("ROBOTLASER1 truncated in its header")
         start_angle, fov, _resolution, max_range, _accuracy = (float(v) for v in head)
         n = _count(tokens, 8, "number of readings")
-        n_rem = _count(tokens, 9 + n, "number of remissions")
+        try:
+            n_rem = _count(tokens, 9 + n, "number of remissions")
+        except _BadLine as exc:
+            if 9 + n >= len(tokens):
+                raise
+            raise _FieldCount(f"ROBOTLASER1 declares {n} readings but field {9 + n} after them is no remission "
+                              f"count ({exc})") from None
         base = 10 + n + n_rem
-        need = base + 11 + 1
-        if len(tokens) < need:
-            raise _BadLine(f"ROBOTLASER1 truncated: {len(tokens)} fields, needs {need}")
+        fields = _tail(tokens, base, 12, "ROBOTLASER1", n, f"readings and {n_rem} remissions")
         values = _floats(tokens[9 : 9 + n], "range")
-        tail = _finite(_floats(tokens[base : base + 12], "poses/timestamp"), "poses/timestamp")
+        tail = _finite(_floats(fields, "poses/timestamp"), "poses/timestamp")
         stamp = float(tail[11])
         limit = min(max_range, self.no_return_m - 1e-3) if max_range > 0 else self.no_return_m - 1e-3
         ranges = self._ranges(values)
         ranges[ranges > limit] = np.nan
-        scan = self._scan(stamp, ranges, start_angle, fov, limit)
+        scan = self._count_returns(self._scan(stamp, ranges, start_angle, fov, limit))
         odom = WheelOdometry(Header(stamp, "odom"), Pose2D(tail[3], tail[4], tail[5]), float(tail[6]), float(tail[7]))
         return CarmenRecord(stamp, number, scan, odom)
 
     def _odom(self, tokens: list[str], number: int) -> CarmenRecord:
         if len(tokens) < 8:
             raise _BadLine(f"ODOM truncated: {len(tokens)} fields, needs 8")
+        if len(tokens) not in (8, 10):
+            raise _FieldCount(f"ODOM has {len(tokens)} fields: expected 8 or 10 (with host and logger timestamp)")
         values = _finite(_floats(tokens[1:8], "odometry"), "odometry")
         stamp = float(values[6])
         odom = WheelOdometry(Header(stamp, "odom"), Pose2D(values[0], values[1], values[2]), values[3], values[4])
@@ -231,7 +280,8 @@ def read_carmen(
 ) -> tuple[list[CarmenRecord], CarmenStats]:
     """Every record of a CARMEN log, in file order, and the parse statistics.
 
-    Raises :class:`LogFormatError` when the file cannot be read or holds no laser scan.
+    Raises :class:`LogFormatError` when the file cannot be read, holds no laser scan, or holds no
+    usable scan (every scan without a single valid range: NaN, inf, negative or no return).
     """
     path = Path(path)
     try:
@@ -245,6 +295,12 @@ def read_carmen(
             f"{path}: no laser scan (FLASER / ROBOTLASER1) in {parser.stats.lines} lines"
             + (f"; first problem: line {parser.stats.skipped[0][0]}: {parser.stats.skipped[0][1]}"
                if parser.stats.skipped else "")
+        )
+    scans = [r.scan for r in records if r.scan is not None]
+    if not any(np.isfinite(scan.ranges).any() for scan in scans):
+        raise LogFormatError(
+            f"{path}: no usable laser scan: none of its {len(scans)} scans has a valid range "
+            f"(every range is NaN, inf, negative or at least the no-return {no_return_m:g} m)"
         )
     return records, parser.stats
 

@@ -52,6 +52,19 @@ DEFAULT_GARBAGE_RATE = 0.1
 
 T = TypeVar("T")
 
+#: The measurement fields a ``garbage`` fault corrupts, per message type (the rest keeps the message's layout).
+GARBAGE_FIELDS: dict[str, tuple[str, ...]] = {
+    "LaserScan": ("ranges", "intensities"),
+    "DepthImage": ("depth",),
+    "Image": ("data",),
+    "ImuSample": ("angular_velocity", "linear_acceleration"),
+    "WheelOdometry": ("pose", "linear", "angular"),
+    "GasReading": ("value",),
+    "TemperatureReading": ("celsius",),
+    "HumidityReading": ("relative_percent",),
+    "WaterLevelReading": ("depth_m",),
+}
+
 
 class FaultSpec(BaseModel):
     """One fault: what happens (``kind``), from when (``at_s``) and for how long (``for_s``)."""
@@ -201,15 +214,24 @@ class FaultSchedule:
             flat[hit] = ~flat[hit]
         return out
 
-    def corrupt_message(self, message: T, rate: float = DEFAULT_GARBAGE_RATE) -> T:
+    def corrupt_message(self, message: T, rate: float = DEFAULT_GARBAGE_RATE,
+                        fields: Sequence[str] | None = None) -> T:
         """A copy of a message dataclass with a fraction ``rate`` of its numeric values made bad.
 
-        Every float field, float in a tuple, numpy array and nested dataclass (a pose, an attitude) is
-        a candidate; the ``header`` (stamp, frame), strings, enums, integers outside arrays and the
-        message's layout (array shapes, field types) stay as they are, so the message still parses.
+        The candidates are the fields named in ``fields`` (default: :data:`GARBAGE_FIELDS` for the message's
+        type, else every field): each float, float in a tuple, numpy array and nested dataclass (a pose)
+        among them. The ``header`` (stamp, frame), strings, enums, integers outside arrays and the message's
+        layout (array shapes, field types) stay as they are, so the message still parses: the measurement is
+        garbage, not the format.
         """
-        corrupted: T = self._corrupt(message, rate, top=True)
-        return corrupted
+        if fields is None:
+            fields = GARBAGE_FIELDS.get(type(message).__name__)
+        if fields is None or not dataclasses.is_dataclass(message) or isinstance(message, type):
+            corrupted: T = self._corrupt(message, rate, top=True)
+            return corrupted
+        changes = {name: self._corrupt(getattr(message, name), rate) for name in fields}
+        out: T = dataclasses.replace(message, **changes)
+        return out
 
     def _corrupt(self, value: Any, rate: float, *, top: bool = False) -> Any:
         if isinstance(value, bool):

@@ -1,7 +1,8 @@
 """Reader for the MovingAI grid benchmark: ``.map`` files and ``.scen`` scenario files.
 
-``.map``: ``type octile``, ``height H``, ``width W``, ``map``, then H rows of W characters;
-passable ``.`` ``G`` ``S``, blocked ``@`` ``O`` ``T`` ``W`` (water is treated as blocked).
+``.map``: ``type octile``, ``height H``, ``width W``, ``map``, then exactly H rows of exactly W
+characters (only blank lines may follow them; extra rows or trailing junk are an error with the
+line number); passable ``.`` ``G`` ``S``, blocked ``@`` ``O`` ``T`` ``W`` (water is treated as blocked).
 ``.scen``: ``version 1`` then tab- or space-separated ``bucket map width height start_x start_y
 goal_x goal_y optimal_length``; x = column, y = row, (0, 0) at the top left. CRLF line ends and a
 missing ``version`` line are accepted. Anything else malformed is a :class:`ConfigError` naming
@@ -106,11 +107,20 @@ def read_map(path: str | Path) -> GridMap:
     body = rest[:height]
     if len(body) < height:
         raise ConfigError(f"map has {len(body)} rows, header says {height}", source=str(path))
+    if len(rest) > height:
+        extra = rest[height:]
+        first = next(k for k, row in enumerate(extra) if row.strip())
+        raise ConfigError(
+            f"{len(extra)} lines after the {height} rows the header declares (first: {extra[first][:40]!r}); "
+            "only blank lines may follow the map",
+            source=f"{path}:{i + height + first + 1}",
+        )
+    for r, row in enumerate(body):  # every row's length before allocating the grid the header asks for
+        if len(row) != width:
+            raise ConfigError(f"row has {len(row)} cells, header says width {width}", source=f"{path}:{i + r + 1}")
     blocked = np.zeros((height, width), dtype=bool)
     legal = PASSABLE | BLOCKED
     for r, row in enumerate(body):
-        if len(row) != width:
-            raise ConfigError(f"row has {len(row)} cells, header says width {width}", source=f"{path}:{i + r + 1}")
         bad = set(row) - legal
         if bad:
             col = min(row.index(ch) for ch in bad)

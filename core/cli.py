@@ -8,7 +8,6 @@ traceback.
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
 import time
@@ -21,6 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 from trenchbot import __version__
+from trenchbot.core import jsonout
 from trenchbot.core.errors import TrenchbotError
 from trenchbot.core.profile import available_profiles, load_profile, read_yaml
 from trenchbot.core.registry import PluginRegistry, default_registry
@@ -90,7 +90,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         r = reg()
         entries = r.entries()
         if as_json:
-            typer.echo(json.dumps([e.as_json() for e in entries], indent=2))
+            typer.echo(jsonout.dumps([e.as_json() for e in entries], indent=2))
         else:
             table = Table(title="trenchbot plugins")
             for column in ("kind", "name", "distribution"):
@@ -114,7 +114,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
                 description = f"(unreadable: {exc})"
             rows.append({"name": name, "path": str(path), "description": description})
         if as_json:
-            typer.echo(json.dumps(rows, indent=2))
+            typer.echo(jsonout.dumps(rows, indent=2))
             return
         table = Table(title="trenchbot profiles")
         for column in ("name", "description", "path"):
@@ -135,7 +135,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
         """
         resolved = load_profile(profile, overrides or [], registry=reg()).resolved_dict()
         if as_json:
-            typer.echo(json.dumps(resolved, indent=2))
+            typer.echo(jsonout.dumps(resolved, indent=2))
         else:
             typer.echo(yaml.safe_dump(resolved, sort_keys=False), nl=False)
 

@@ -16,7 +16,6 @@ The loop runs at the mission's control rate on the profile's clock. Every tick:
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -28,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from trenchbot.core import jsonout
 from trenchbot.core.clock import Clock, SimulatedClock, WallClock
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import ConfigError, DeviceError, LifecycleError, TrenchbotError
@@ -364,7 +364,7 @@ class Runtime:
                 self.summary.observer_errors.append(f"{self._bus.dropped} messages dropped by a slow observer")
         self.summary.wall_time_s = time.perf_counter() - wall_start
         if self.output_dir is not None:
-            (self.output_dir / "summary.json").write_text(json.dumps(self.summary.as_dict(), indent=2, default=str))
+            (self.output_dir / "summary.json").write_text(jsonout.dumps(self.summary.as_dict(), indent=2, default=str))
 
     def _safe(self, iid: str, method: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         try:

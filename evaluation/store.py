@@ -24,6 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from trenchbot.core import jsonout
 from trenchbot.core.errors import ConfigError
 
 MANIFEST = "sweep.json"
@@ -49,7 +50,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def dump_json(data: Any) -> str:
-    return json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    return jsonout.dumps(data, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
 
 
 class ResultStore:
@@ -129,7 +130,7 @@ class ResultStore:
 
     def append_session(self, record: dict[str, Any]) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
-        line = json.dumps(record, sort_keys=True) + "\n"
+        line = jsonout.dumps(record, sort_keys=True) + "\n"
         with open(self.root / SESSIONS, "a", encoding="utf-8") as fh:
             fh.write(line)
             fh.flush()

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from trenchbot.core import jsonout
 from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError
 
@@ -109,7 +109,7 @@ def register_commands(app: typer.Typer) -> None:
 
         result = record(world, duration, out, speed=speed, seed=seed, depth_rate=depth_rate, storage=storage,
                         with_ir=not no_ir)
-        typer.echo(json.dumps(result.as_dict(), indent=2))
+        typer.echo(jsonout.dumps(result.as_dict(), indent=2))
 
     @sim_app.command("snapshot")
     def sim_snapshot(
@@ -133,6 +133,6 @@ def register_commands(app: typer.Typer) -> None:
 
             summary["png"] = plot_snapshot(snap, png)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(summary, indent=1))
+        out.write_text(jsonout.dumps(summary, indent=1))
         typer.echo(f"wrote {out}: {summary['scan']['valid_beams']} valid beams, "
                    f"depth valid {summary['depth']['valid_fraction']:.1%}" + (f", {png}" if png else ""))

@@ -29,6 +29,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
+from trenchbot.core import jsonout
 from trenchbot.core.kinds import Observer, RunInfo, Slam
 from trenchbot.core.messages import (
     GAS_UNITS,
@@ -543,7 +544,7 @@ class InspectionMonitor(Observer):
 
 
 def _jsonable(obj: Any) -> Any:
-    return json.loads(json.dumps(obj, default=str))
+    return json.loads(jsonout.dumps(obj, default=str))
 
 
 def _stamp(frame: Image | DepthImage) -> float:

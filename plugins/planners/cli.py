@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from trenchbot.core import jsonout
 from trenchbot.core.errors import ConfigError
 
 PlannerOption = Annotated[str, typer.Option("--planner", "-p", help="dijkstra | astar | improved-astar | forward-astar | rrt")]
@@ -74,7 +75,7 @@ def _plan_scen(map_path: Path, scen: Path, planner_name: str, params: dict[str, 
             handle.close()
     data = summary.as_dict()
     if as_json:
-        typer.echo(json.dumps(data, indent=2))
+        typer.echo(jsonout.dumps(data, indent=2))
         return
     typer.echo(
         f"{data['scen']} [{planner_name}]: {data['found']}/{data['queries']} found, "
@@ -111,7 +112,7 @@ def _plan_ros(map_path: Path, planner_name: str, params: dict[str, Any], start: 
 
         draw_plan(grid, planner.costmap(grid), result, (sx, sy), (gx, gy), png, title=planner_name)
     if as_json:
-        typer.echo(json.dumps(summary, indent=2))
+        typer.echo(jsonout.dumps(summary, indent=2))
     elif result.found:
         typer.echo(f"{planner_name}: path of {summary['length_m']:.3f} m, {len(summary['path'])} waypoints, "
                    f"{result.inflections} inflections, clearance {result.min_clearance:.3f} m, "
@@ -217,7 +218,7 @@ def register_commands(app: typer.Typer) -> None:
             if not as_json:
                 typer.echo(_movingai_line(row))
         if as_json:
-            typer.echo(json.dumps(rows, indent=2))
+            typer.echo(jsonout.dumps(rows, indent=2))
         if outcome.interrupted:
             raise typer.Exit(130)
         if bad:

@@ -10,7 +10,6 @@ with the reason, never an abort.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -18,6 +17,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from trenchbot.core import jsonout
 from trenchbot.core.errors import PlanningError
 from trenchbot.plugins.planners.base import GridPlanner
 from trenchbot.plugins.planners.movingai import GridMap, Query, check_query_fits, read_map, read_scen
@@ -61,25 +61,43 @@ def grid_length(cells: np.ndarray) -> float:
     return float(np.count_nonzero(diagonal) * math.sqrt(2.0) + np.count_nonzero(~diagonal))
 
 
+def polyline_length(points: np.ndarray) -> float:
+    """Euclidean length of a chain of (row, col) or (x, y) points."""
+    if len(points) < 2:
+        return 0.0
+    d = np.diff(np.asarray(points, dtype=np.float64), axis=0)
+    return float(np.hypot(d[:, 0], d[:, 1]).sum())
+
+
 def run_query(planner: GridPlanner, grid: GridMap, query: Query, clearance: np.ndarray | None = None) -> dict[str, Any]:
-    """One query as a JSON-ready record."""
+    """One query as a JSON-ready record.
+
+    ``path`` is the 8-connected cell chain and ``grid_length`` its octile length; ``waypoints`` are
+    the planner's waypoints (after smoothing, for a planner that smooths: forward A*) in the same
+    (x, y) = (column, row) cells, and ``length`` is their polyline length. For an unsmoothed path
+    the waypoints lie on the cell chain and both lengths agree.
+    """
     record: dict[str, Any] = {"query": query.index, "start": list(query.start), "goal": list(query.goal)}
     try:
         result = planner.plan_cells(grid.blocked, query.start_cell, query.goal_cell, clearance=clearance)
     except PlanningError as exc:
         record.update(found=False, length=None, optimal=query.optimal, time_ms=0.0, expanded=0,
-                      inflections=0, path=[], reason=f"{type(exc).__name__}: {exc}", legal=False)
+                      inflections=0, path=[], waypoints=[], grid_length=None,
+                      reason=f"{type(exc).__name__}: {exc}", legal=False)
         return record
     cells = result.cells
     problem = cell_path_problem(grid.blocked, cells, query.start_cell, query.goal_cell) if result.found else ""
+    waypoints = np.asarray(result.stats.get("waypoints", cells) if result.found else np.zeros((0, 2)), dtype=np.int64)
+    waypoints = waypoints.reshape(-1, 2)
     record.update(
         found=result.found,
-        length=result.length if result.found else None,
+        length=polyline_length(waypoints) if result.found else None,
         optimal=query.optimal,
         time_ms=result.time_ms,
         expanded=result.expanded,
         inflections=result.inflections,
         path=[[int(c), int(r)] for r, c in cells],
+        waypoints=[[int(c), int(r)] for r, c in waypoints],
         grid_length=grid_length(cells) if result.found else None,
         corner_cuts=result.corner_cuts,
         min_clearance=result.min_clearance if result.found else None,
@@ -182,5 +200,5 @@ def run_scenario(
         record = run_query(planner, grid, query, clearance)
         summary.add(record)
         if out is not None:
-            out.write(json.dumps(record) + "\n")
+            out.write(jsonout.dumps(record) + "\n")
     return summary

@@ -13,12 +13,12 @@ the inscribed radius plus one cell; else **low**.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from trenchbot.core import jsonout
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.kinds import PlanResult
 from trenchbot.plugins.planners.scenes import Scene, table1_scenes
@@ -71,7 +71,7 @@ def run_table1_suite(out: Path = DEFAULT_OUT, *, seeds: int = 10, repeats: int =
         return outcome, None
     scenes = table1_scenes(scene_seed, source)
     table = table_from_sweep(out, scenes, source=source, seeds=seeds, repeats=repeats, scene_seed=scene_seed)
-    (out / "table1.json").write_text(json.dumps(table, indent=2, default=float) + "\n", encoding="utf-8")
+    (out / "table1.json").write_text(jsonout.dumps(table, indent=2, default=float) + "\n", encoding="utf-8")
     (out / "table1.md").write_text("```\n" + format_table(table) + "\n```\n", encoding="utf-8")
     if png is not None:
         from trenchbot.plugins.planners.drawing import draw_scenes

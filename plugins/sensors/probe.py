@@ -8,13 +8,13 @@ and profiles without hardware.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from typing import Annotated, Any
 
 import numpy as np
 import typer
+from trenchbot.core import jsonout
 from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError, DeviceError, DeviceTimeout
 
@@ -23,7 +23,7 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON 
 
 def _emit(obj: dict[str, Any], as_json: bool) -> None:
     if as_json:
-        typer.echo(json.dumps(obj))
+        typer.echo(jsonout.dumps(obj))
     else:
         for key, value in obj.items():
             typer.echo(f"{key}: {value}")
@@ -65,7 +65,7 @@ def probe_lidar(
         if info or not scans:
             report = {**device.as_json(), "health": health.as_json(), "port": port, "baudrate": baud}
             if info:
-                typer.echo(json.dumps(report))
+                typer.echo(jsonout.dumps(report))
             else:
                 _emit(report, as_json)
         if not scans:
@@ -84,7 +84,7 @@ def probe_lidar(
         last = time.monotonic()
         while printed < scans:
             for rev in assembler.feed(client.read_measurements(), time.monotonic()):
-                typer.echo(json.dumps(rev.as_json()))
+                typer.echo(jsonout.dumps(rev.as_json()))
                 printed += 1
                 last = time.monotonic()
                 if printed >= scans:
@@ -135,7 +135,7 @@ def probe_imu(bus: str, address: str, samples: int, fifo: bool, calibrate: int, 
             for raw in raws[: samples - printed]:
                 a, g, temp = chip.scale(raw)
                 line = {"t": round(time.monotonic() - t0, 4), "accel_m_s2": a, "gyro_rad_s": g, "temperature_c": temp}
-                typer.echo(json.dumps(line) if as_json else
+                typer.echo(jsonout.dumps(line) if as_json else
                            f"accel {a[0]:+8.3f} {a[1]:+8.3f} {a[2]:+8.3f} m/s2   gyro {g[0]:+7.4f} {g[1]:+7.4f} "
                            f"{g[2]:+7.4f} rad/s   {'' if temp is None else f'{temp:.1f} C'}")
                 printed += 1
@@ -168,7 +168,7 @@ def probe_chassis(port: str, baud: int, samples: int, drive: tuple[float, float]
             for frame in client.frames():
                 if frame.kind == p.STATUS and printed < samples:
                     status = p.decode_status(frame)
-                    typer.echo(json.dumps(status.as_json()) if as_json else
+                    typer.echo(jsonout.dumps(status.as_json()) if as_json else
                                f"ticks L {status.left_ticks:>9} R {status.right_ticks:>9}   speed L {status.left_mm_s:>5} "
                                f"R {status.right_mm_s:>5} mm/s   flags 0x{status.flags:02X}   {status.battery_mv / 1000:.2f} V")
                     printed += 1
@@ -242,7 +242,7 @@ def serve_fake(kind: str, link: str | None, seconds: float, speedup: float) -> N
         raise ConfigError(f"fake device must be one of {', '.join(fakes)}, got {kind!r}")
     fake = FakeRplidar(link=link, speedup=speedup) if kind == "lidar" else fakes[kind](link=link)
     fake.start()
-    typer.echo(json.dumps({"device": kind, "port": fake.port}), err=False)
+    typer.echo(jsonout.dumps({"device": kind, "port": fake.port}), err=False)
     try:
         end = time.monotonic() + seconds if seconds > 0 else math.inf
         while time.monotonic() < end:

@@ -20,6 +20,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from trenchbot.core import jsonout
 from trenchbot.core.errors import ConfigError, LogFormatError, SlamError
 from trenchbot.core.fileio import atomic_savefig, atomic_write_text
 from trenchbot.core.mapio import save_map
@@ -138,7 +139,7 @@ def run_log(
         out.mkdir(parents=True, exist_ok=True)
         write_tum(out / "trajectory.tum", stamps, poses)
         save_map(grid, out / "map.yaml")
-        atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2, default=_json_default))
+        atomic_write_text(out / "metrics.json", jsonout.dumps(metrics, indent=2, default=_json_default))
     return metrics
 
 
@@ -360,7 +361,7 @@ def register_commands(app: typer.Typer) -> None:
                           imu_topic=imu_topic, odom_topic=odom_topic, relations=relations, out=out,
                           progress=not quiet)
         if as_json:
-            typer.echo(json.dumps(metrics, indent=2, default=_json_default))
+            typer.echo(jsonout.dumps(metrics, indent=2, default=_json_default))
         elif not quiet:
             _print_metrics(metrics, out)
 
@@ -460,7 +461,7 @@ def run_fig13_suite(out: Path, *, bag: Path | None = None, fine: bool = True, ba
     if outcome.interrupted:
         return outcome, None, used_bag
     rows = fig13_rows(out)
-    atomic_write_text(out / "fig13.json", json.dumps({"bag": str(used_bag), "rows": rows}, indent=2, default=_json_default))
+    atomic_write_text(out / "fig13.json", jsonout.dumps({"bag": str(used_bag), "rows": rows}, indent=2, default=_json_default))
     lines = [",".join(FIG13_COLUMNS)]
     lines += [",".join(_csv_cell(r[h]) for h in FIG13_COLUMNS) for r in rows]
     atomic_write_text(out / "fig13.csv", "\n".join(lines) + "\n")

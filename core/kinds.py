@@ -164,7 +164,13 @@ class Planner(Plugin, abc.ABC):
 
 @dataclass(slots=True)
 class ControlInput:
-    """Everything a controller may use in one control cycle."""
+    """Everything a controller may use in one control cycle.
+
+    ``stamps`` holds the message stamp (run clock) of the latest control input of each kind the runtime
+    has received (``pose``, ``scan``, ``fused_scan``, ``odometry``, ``imu``, ``depth``): ``stamp - stamps[k]``
+    is that input's age. The runtime only steps a fusion policy while every required input is fresh
+    (see ``core.safety``).
+    """
 
     stamp: float
     pose: Pose2D
@@ -172,6 +178,7 @@ class ControlInput:
     path: Path | None
     scan: LaserScan | None = None
     obstacles: FloatArray | None = None  # (N, 2) obstacle points in the map frame
+    stamps: dict[str, float] = field(default_factory=dict)
 
 
 class Controller(Plugin, abc.ABC):

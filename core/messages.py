@@ -313,6 +313,25 @@ class PoseStamped:
     z: float = 0.0
 
 
+# --------------------------------------------------------------------------- run status
+
+
+@dataclass(slots=True, frozen=True)
+class SensorWait:
+    """The runtime's stale-input guard entered (``waiting``) or left the "waiting for sensors" state.
+
+    ``inputs`` names the stale control inputs (``scan``, ``pose``, ``imu``...) with the device or
+    stage they come from (``scan (lidar)``), ``ages_s`` their ages at ``header.stamp`` (run clock; the
+    age of an input that has not come back yet when leaving is the wait). Published on the observer bus.
+    """
+
+    header: Header
+    waiting: bool
+    inputs: tuple[str, ...] = ()
+    ages_s: tuple[float, ...] = ()
+    reason: str = ""
+
+
 # --------------------------------------------------------------------------- commands
 
 
@@ -516,6 +535,7 @@ Message = (
     | HumidityReading
     | WaterLevelReading
     | ObstacleList
+    | SensorWait
 )
 
 

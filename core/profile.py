@@ -41,6 +41,7 @@ from trenchbot.core.errors import ConfigError, UnknownPluginError
 from trenchbot.core.messages import Attitude, Transform3D
 from trenchbot.core.plugin import PluginConfig, PluginKind, format_validation_error
 from trenchbot.core.registry import PluginRegistry, default_registry, unknown_name_message
+from trenchbot.core.safety import SafetySpec
 from trenchbot.core.yamlfile import read_yaml_document
 
 PROFILE_PATH_ENV = "TRENCHBOT_PROFILE_PATH"
@@ -130,6 +131,9 @@ class MissionSpec(BaseModel):
     duration_s: float = Field(60.0, gt=0, description="simulated or wall seconds before the run stops")
     control_rate_hz: float = Field(10.0, gt=0)
     stop_when_finished: bool = Field(True, description="stop when every finite device (a log) is done")
+    safety: SafetySpec = Field(
+        default_factory=SafetySpec, description="the stale-input guard: wait for sensors while an input is old"
+    )
 
 
 class LoggingSpec(_Strict):

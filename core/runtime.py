@@ -11,7 +11,15 @@ The loop runs at the mission's control rate on the profile's clock. Every tick:
 1. each device's ``read(t)`` returns the messages due by ``t``; they are merged in stamp order;
 2. each message goes to the observers, to every perception stage whose ``inputs`` match (their
    outputs travel on downstream), and to the SLAM plugin;
-3. the fusion policy (if any) computes the command, which the chassis executes.
+3. the stale-input guard (``core.safety``) checks the age of every control input from its message
+   stamp; while a required one is older than its ``max_age_s`` the robot waits for sensors (zero
+   speed, the fusion policy is not stepped), a :class:`~trenchbot.core.messages.SensorWait` goes to
+   the observers on entering and leaving, and the summary's ``safety`` block counts the stops;
+4. otherwise the fusion policy (if any) computes the command, which the chassis executes.
+
+A control-input message (scan, depth image, IMU sample, odometry) from a device whose stamp is not
+newer than the last one from that device is dropped and counted (``safety.repeated_stamps_dropped``):
+a frozen driver that repeats its last message must not feed SLAM the same data twice.
 """
 
 from __future__ import annotations
@@ -42,11 +50,15 @@ from trenchbot.core.kinds import (
     Slam,
 )
 from trenchbot.core.messages import (
+    DepthImage,
     FusedScan,
+    Header,
     ImuSample,
     LaserScan,
     Message,
     Pose2D,
+    PoseStamped,
+    SensorWait,
     TrackCommand,
     VelocityCommand,
     WheelOdometry,
@@ -56,6 +68,7 @@ from trenchbot.core.messages import (
 from trenchbot.core.plugin import LifecycleState, Plugin
 from trenchbot.core.profile import Profile
 from trenchbot.core.registry import PluginRegistry, default_registry
+from trenchbot.core.safety import InputGuard
 
 log = logging.getLogger("trenchbot.runtime")
 
@@ -167,6 +180,7 @@ class Runtime:
         self.last_command = VelocityCommand(0.0, 0.0, 0.0)
         self.latest_scan: LaserScan | None = None
         self.latest_pose: Pose2D | None = None
+        self.guard = InputGuard(profile.mission.safety, control_rate_hz=profile.mission.control_rate_hz)
         self._counts: Counter[str] = Counter()
         self._bus: ObserverBus | None = None
         self._stop_requested = False
@@ -203,6 +217,7 @@ class Runtime:
             self.chassis = chassis
         feeders = [iid for iid, stage in self.perception if stage.feeds_slam or FusedScan in stage.outputs]
         self._slam_scan_source = feeders[-1] if feeders else None
+        self.guard.fuses_depth = any(FusedScan in stage.outputs for _, stage in self.perception)
 
     def _sort(self, iid: str, instance: Plugin) -> None:
         if isinstance(instance, Device):
@@ -341,10 +356,16 @@ class Runtime:
             self.summary.extra["slam"] = self._safe(self.slam.instance_id, self.slam.metrics)
         if self.fusion is not None and self.fusion.state is LifecycleState.ACTIVE:
             self.summary.extra["navigation"] = self._safe(self.fusion.instance_id, self.fusion.stats)
+        if self.fusion is not None and self.chassis is not None:
+            self.summary.extra["safety"] = self.guard.report(self.clock.now())
         for iid in self.order:
             plugin = self.instances[iid]
             if plugin.state is LifecycleState.ACTIVE:
-                self.summary.extra.update(self._safe(iid, plugin.report))
+                figures = self._safe(iid, plugin.report)
+                faults = figures.pop("faults", None)  # one entry per faulty device, merged
+                if isinstance(faults, dict):
+                    self.summary.extra.setdefault("faults", {}).update(faults)
+                self.summary.extra.update(figures)
         summary_dict = self.summary.as_dict()
         for iid, observer in self.observers:
             if observer.state is LifecycleState.ACTIVE:
@@ -406,15 +427,59 @@ class Runtime:
         if self.fusion is not None and self.chassis is not None:
             pose = self.latest_pose
             if pose is not None:
-                command = self.fusion.step(
-                    ControlInput(stamp=t, pose=pose, velocity=self.last_command, path=None, scan=self.latest_scan)
-                )
-                self.command(command)
+                was_waiting = self.guard.waiting
+                if self.guard.check(t):
+                    if not was_waiting:
+                        self._publish_wait(t, waiting=True)
+                    self.command(VelocityCommand(t, 0.0, 0.0))
+                else:
+                    if was_waiting:
+                        self._publish_wait(t, waiting=False)
+                    command = self.fusion.step(
+                        ControlInput(stamp=t, pose=pose, velocity=self.last_command, path=None,
+                                     scan=self.latest_scan, stamps=self.guard.stamps())
+                    )
+                    self.command(command)
         if self.context.outbox:
             for source, message in self.context.drain_outbox():
                 self._counts[source] += 1
                 if self._bus is not None:
                     self._bus.publish(source, message)
+
+    def _publish_wait(self, t: float, *, waiting: bool) -> None:
+        stop = self.guard.stops[-1]
+        if waiting:
+            reason = "waiting for sensors: " + ", ".join(f"{n} {a:.2f} s old" for n, a in zip(stop.inputs, stop.ages,
+                                                                                             strict=True))
+        else:
+            reason = f"sensors fresh again after {t - stop.detected:.2f} s"
+        message = SensorWait(Header(t, "runtime"), waiting, tuple(stop.inputs), tuple(round(a, 3) for a in stop.ages),
+                             reason)
+        self._counts["runtime"] += 1
+        if self._bus is not None:
+            self._bus.publish("runtime", message)
+
+    def _control_input(self, source: str, message: Message, *, from_device: bool) -> bool:
+        """Record the stamp of a control input; False for a device message to drop (a repeated stamp)."""
+        name: str | None = None
+        if isinstance(message, FusedScan):
+            name = "fused_scan"
+        elif from_device and isinstance(message, LaserScan):
+            name = "scan"
+        elif from_device and isinstance(message, DepthImage):
+            name = "depth"
+        elif isinstance(message, ImuSample):
+            name = "imu"
+        elif isinstance(message, WheelOdometry):
+            name = "odometry"
+        if name is None:
+            return True
+        stamp = stamp_of(message)
+        if from_device and not self.guard.is_new(name, source, stamp):
+            self.guard.repeated_dropped += 1
+            return False
+        self.guard.seen(name, source, stamp)
+        return True
 
     def command(self, command: VelocityCommand) -> None:
         if self.chassis is None:
@@ -426,11 +491,15 @@ class Runtime:
 
     def dispatch(self, source: str, message: Message, *, from_device: bool = False, after: int = -1) -> None:
         """Route one message to observers, downstream perception stages and SLAM."""
+        if not self._control_input(source, message, from_device=from_device):
+            return
         self._counts[source] += 1
         if self._bus is not None:
             self._bus.publish(source, message)
         if is_ground_truth(message):
-            return  # evaluation only: observers see it, no algorithm does
+            if isinstance(message, PoseStamped):  # evaluation only: the safety report's travel on stale data
+                self.guard.ground_truth(message.header.stamp, message.pose.x, message.pose.y)
+            return  # observers see it, no algorithm does
         for index, (iid, stage) in enumerate(self.perception):
             if index <= after or not isinstance(message, stage.inputs):
                 continue
@@ -459,6 +528,7 @@ class Runtime:
     def _slam_scan(self, slam: Slam, scan: LaserScan | FusedScan) -> None:
         estimate = slam.add_scan(scan)
         self.latest_pose = estimate.pose
+        self.guard.seen("pose", slam.instance_id, estimate.header.stamp)
         self._counts[slam.instance_id] += 1
         if self._bus is not None:
             self._bus.publish(slam.instance_id, estimate)

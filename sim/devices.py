@@ -4,6 +4,14 @@ Each fake sits behind the same :class:`~trenchbot.core.kinds.Device` interface a
 driver (``read(until)`` returns the messages stamped up to ``until``) and finds the simulator by
 instance id (``params.sim``, default ``sim``). Sensor mounts come from the profile's robot spec.
 Every random stream is ``context.rng(instance_id)``: same seed, same data.
+
+Fault injection (docs/simulator.md, Fault injection): every fake's ``faults`` param takes a list of
+``{kind: silence|garbage|disconnect|freeze, at_s, for_s[, rate]}`` (:mod:`trenchbot.core.faults`), at_s on
+the simulated clock. The fake still renders each message (noise streams and encoder counts run on as
+without the fault) and then sends nothing (silence, disconnect), its last message again with its old
+stamp (freeze) or the message with a fraction ``rate`` of its values made NaN / infinite / huge (garbage;
+seeded by ``context.rng(instance_id + ':faults')``). A disconnected chassis also loses the track commands
+sent to it (its watchdog then stops the tracks). The counts are in summary.json under ``faults``.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import numpy as np
 from pydantic import Field
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import DeviceError
+from trenchbot.core.faults import FAULTS_DESCRIPTION, Faults, FaultSchedule, MessageFaults
 from trenchbot.core.kinds import Actuator, Device
 from trenchbot.core.messages import (
     GAS_UNITS,
@@ -140,6 +149,7 @@ class _SimFake(Device):
 
     class Config(PluginConfig):
         sim: str = Field("sim", description="instance id of the trench-sim device")
+        faults: Faults = Field(default_factory=list, description=FAULTS_DESCRIPTION)
 
     @classmethod
     def contract_setup(cls, context: RuntimeContext) -> dict[str, Any]:
@@ -154,6 +164,25 @@ class _SimFake(Device):
         self._sim_device = self.context.instance(self.config.sim, TrenchSim)  # type: ignore[attr-defined]
         self.rng = self.context.rng(self.instance_id)
         self._n = 0
+        schedule = FaultSchedule(self.config.faults, rng=self.context.rng(f"{self.instance_id}:faults"))  # type: ignore[attr-defined]
+        self.faults = MessageFaults(schedule)
+
+    @property
+    def connected(self) -> bool:
+        """False while a ``disconnect`` fault is active."""
+        return self.faults.connected
+
+    def _send(self, stamp: float, group: list[Message]) -> list[Message]:
+        """What the device sends at ``stamp`` instead of ``group``: the faults applied (see the module docstring)."""
+        if not self.faults:
+            return group
+        return self.faults.apply(stamp, group)
+
+    def report(self) -> dict[str, Any]:
+        """summary.json ``faults.<instance id>`` when the fake has faults: messages dropped, frozen, corrupted."""
+        if not self.faults:
+            return {}
+        return {"faults": {self.instance_id: self.faults.report()}}  # type: ignore[attr-defined]
 
     @property
     def sim(self) -> Simulation:
@@ -222,8 +251,8 @@ class FakeLidar(_SimFake):
                                                 beams=b1 - b0, angle_min=-math.pi + b0 * inc, angle_increment=inc,
                                                 range_max=c.range_max)
             ranges = lidar_noise(ranges, self.rng, sigma_m=c.sigma_m, sigma_frac=c.sigma_frac, dropout=c.dropout)
-            out.append(make_scan(ranges, stamp, rate_hz=c.rate_hz, range_min=c.range_min, range_max=c.range_max,
-                                 frame_id=c.frame_id))
+            out += self._send(end, [make_scan(ranges, stamp, rate_hz=c.rate_hz, range_min=c.range_min,
+                                              range_max=c.range_max, frame_id=c.frame_id)])
         return out
 
 
@@ -265,7 +294,8 @@ class FakeDepth(_SimFake):
             n = inv.size
             depth = finish_depth(inv, self.noise.normal(n), self.noise.uniform(n), c.sigma_a, c.sigma_b,
                                  0.001, c.dropout, c.range_min, c.range_max)
-            out.append(DepthImage(Header(stamp, c.frame_id), depth, self.intrinsics, c.range_min, c.range_max))
+            out += self._send(stamp, [DepthImage(Header(stamp, c.frame_id), depth, self.intrinsics, c.range_min,
+                                                 c.range_max)])
         return out
 
 
@@ -320,6 +350,8 @@ class FakeImu(_SimFake):
             ImuSample(Header(stamp, frame), angular_velocity=tuple(gi), linear_acceleration=tuple(ai), temperature_c=temp)
             for stamp, gi, ai in zip(stamps, g, a, strict=True)
         ]
+        if self.faults:
+            out = [sent for stamp, sample in zip(stamps, out, strict=True) for sent in self._send(stamp, [sample])]
         return out
 
 
@@ -353,6 +385,7 @@ class FakeChassis(_SimFake, Actuator):
         self._odom = Pose2D(0.0, 0.0, 0.0)
         self._ticks = (self._count(s.enc_left, self.config.scale_error_left), self._count(s.enc_right, self.config.scale_error_right))
         self.commands: list[TrackCommand] = []
+        self.lost_commands = 0  # sent while a disconnect fault was active
         self.stops = 0
         self.watchdog_stops = 0
         self.watchdog_times: list[float] = []  # simulated time of each watchdog stop
@@ -369,6 +402,9 @@ class FakeChassis(_SimFake, Actuator):
         return math.floor(metres * (1 + error) * self.config.ticks_per_metre)
 
     def send(self, command: TrackCommand) -> None:
+        if self.faults and self.faults.state_at(self.sim.time) is not None and not self.faults.connected:
+            self.lost_commands += 1  # disconnected: the command never reaches the board
+            return
         self.commands.append(command)
         self.sim.command(command.left, command.right)
         timeout = self.config.watchdog_s
@@ -398,8 +434,9 @@ class FakeChassis(_SimFake, Actuator):
         )
 
     def report(self) -> dict[str, Any]:
-        """summary.json ``chassis``: commands received, stop() calls, watchdog timeout, stops and their times."""
-        return {
+        """summary.json ``chassis``: commands received, stop() calls, watchdog timeout, stops and their times
+        (and ``faults``, with the commands lost while disconnected, when the chassis has faults)."""
+        out = {
             "chassis": {
                 "commands": len(self.commands),
                 "stops": self.stops,
@@ -408,6 +445,9 @@ class FakeChassis(_SimFake, Actuator):
                 "watchdog_stop_times_s": self.watchdog_times[:20],
             }
         }
+        if self.faults:
+            out["faults"] = {self.instance_id: {**self.faults.report(), "lost_commands": self.lost_commands}}
+        return out
 
     def read(self, until: float) -> Sequence[Message]:
         c = self.config
@@ -426,7 +466,8 @@ class FakeChassis(_SimFake, Actuator):
             self._odom = Pose2D(p.x + ds * math.cos(mid), p.y + ds * math.sin(mid),
                                 math.atan2(math.sin(p.yaw + dyaw), math.cos(p.yaw + dyaw)))
             period = 1.0 / c.rate_hz
-            out.append(WheelOdometry(Header(stamp, c.frame_id), self._odom, ds / period, dyaw / period, ticks[0], ticks[1]))
+            out += self._send(stamp, [WheelOdometry(Header(stamp, c.frame_id), self._odom, ds / period, dyaw / period,
+                                                    ticks[0], ticks[1])])
         return out
 
 
@@ -454,15 +495,17 @@ class FakeEnv(_SimFake):
             s = self.sim.state_at(stamp)
             header = Header(stamp, c.frame_id)
             gas = gas_at(scene, s.x, s.y)
+            group: list[Message] = []
             for species in GasSpecies:
                 value = gas[species.value] * (1 + c.gas_noise * self.rng.standard_normal())
-                out.append(GasReading(header, species, max(0.0, float(value)), GAS_UNITS[species]))
+                group.append(GasReading(header, species, max(0.0, float(value)), GAS_UNITS[species]))
             temp = float(temperature_at(scene, np.array([s.x, s.y, s.z + c.sensor_height])))
-            out.append(TemperatureReading(header, temp + c.temperature_noise_c * float(self.rng.standard_normal())))
+            group.append(TemperatureReading(header, temp + c.temperature_noise_c * float(self.rng.standard_normal())))
             hum = humidity_at(scene, s.x, s.y) + c.humidity_noise * float(self.rng.standard_normal())
-            out.append(HumidityReading(header, float(min(100.0, max(0.0, hum)))))
+            group.append(HumidityReading(header, float(min(100.0, max(0.0, hum)))))
             water = s.water + c.water_noise_m * float(self.rng.standard_normal()) if s.water > 0 else 0.0
-            out.append(WaterLevelReading(header, max(0.0, float(water))))
+            group.append(WaterLevelReading(header, max(0.0, float(water))))
+            out += self._send(stamp, group)
         return out
 
 
@@ -502,7 +545,7 @@ class FakeIr(_SimFake):
             temp = temperature_at(self.sim.scene, np.nan_to_num(pts, nan=0.0))
             temp = np.where(np.isfinite(depth), temp, self.sim.world.temperature.ambient_c)
             temp = temp + c.noise_c * self.noise.normal(temp.size).reshape(temp.shape)
-            out.append(Image(Header(stamp, c.frame_id), temp.astype(np.float32), "32FC1"))
+            out += self._send(stamp, [Image(Header(stamp, c.frame_id), temp.astype(np.float32), "32FC1")])
         return out
 
 

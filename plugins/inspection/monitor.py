@@ -44,6 +44,7 @@ from trenchbot.core.messages import (
     Message,
     Pose2D,
     PoseStamped,
+    SensorWait,
     TemperatureReading,
     WaterLevelReading,
     WheelOdometry,
@@ -323,6 +324,9 @@ class InspectionMonitor(Observer):
         elif isinstance(message, DepthImage):
             self._latest_frames["depth"] = message
             self._maybe_capture("depth", message)
+        elif isinstance(message, SensorWait):  # the runtime's stale-input guard: record and show it
+            self._emit("sensors", message.header.stamp, waiting=message.waiting, inputs=list(message.inputs),
+                       ages_s=list(message.ages_s), reason=message.reason, state=self.mission_state)
 
     def _tick(self, t: float) -> None:
         self._t = max(self._t, t)

@@ -245,6 +245,11 @@ class OperatorView(Observer):
                 self._log_status(force=True)
             elif kind == "pose":
                 self._pose(t, Pose2D(fields["x"], fields["y"], fields["yaw"]), fields.get("chainage_m"))
+            elif kind == "sensors":  # the runtime's stale-input guard
+                self._sensors = str(fields.get("reason")) if fields.get("waiting") else None
+                rec.log("alarms", rr.TextLog(str(fields.get("reason")), level=rr.TextLogLevel.WARN
+                                             if fields.get("waiting") else rr.TextLogLevel.INFO))
+                self._log_status(force=True)
             self.logged += 1
 
     def _reading(self, fields: dict[str, Any]) -> None:
@@ -320,6 +325,7 @@ class OperatorView(Observer):
             else "- maximum temperature (IR): -",
             f"- wading: {wading}",
             "- gases: " + ", ".join(f"{q.upper()} {self._latest[q]:.3g}" for q in GAS_PLOTS if q in self._latest),
+            f"- **{self._sensors}**" if getattr(self, "_sensors", None) else "- sensors: fresh",
             "- active alarms: " + (", ".join(f"{k} ({lv}, {act})" for k, (lv, act) in sorted(active.items()))
                                    or "none"),
         ]

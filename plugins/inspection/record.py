@@ -10,7 +10,8 @@ Every line has ``type`` and ``t`` (run clock, s). Types: ``meta`` (first line: p
 rules, grading), ``reading`` (quantity, value, unit, x, y, chainage_m, state), ``alarm`` (an
 :class:`~trenchbot.plugins.inspection.alarms.AlarmEvent`), ``state`` (a mission transition:
 ``from``, ``to``, ``reason``), ``checkpoint``, ``frame`` (``kind``, ``file``, ``label``, ``max_c``),
-``pose`` (x, y, yaw, chainage_m; decimated), ``end`` (last line of a run that ended cleanly, with
+``pose`` (x, y, yaw, chainage_m; decimated), ``sensors`` (the runtime's "waiting for sensors" state
+entered or left: ``waiting``, ``inputs``, ``ages_s``, ``reason``), ``end`` (last line of a run that ended cleanly, with
 its summary). Each write is flushed to the operating system at once, so a process killed with
 SIGKILL loses nothing it had written; ``fsync_every_s`` also forces the bytes to disk that often
 (power loss). :func:`read_record` tolerates a torn last line and reports it.
@@ -128,6 +129,7 @@ class MissionRecord:
     checkpoints: list[dict[str, Any]] = field(default_factory=list)
     frames: list[dict[str, Any]] = field(default_factory=list)
     poses: list[dict[str, Any]] = field(default_factory=list)
+    sensors: list[dict[str, Any]] = field(default_factory=list)
     end: dict[str, Any] | None = None
     torn_last_line: bool = False
     bad_lines: list[int] = field(default_factory=list)
@@ -164,6 +166,7 @@ _BUCKETS = {
     "checkpoint": "checkpoints",
     "frame": "frames",
     "pose": "poses",
+    "sensors": "sensors",
 }
 
 

@@ -104,6 +104,9 @@ class EngineConfig(PluginConfig):
     theta_deg: float | None = Field(5.0, gt=0, description="AAE threshold (deg); null = tilt test off")
     tau_m: float = Field(0.2, gt=0, description="ATE_trans threshold / fixed keyframe spacing (m)")
     k_failures: int = Field(10, ge=1, description="consecutive failures before the degraded state")
+    silent_scans_k: int = Field(
+        5, ge=1, description="degraded also while no scan has come for this many scan periods (the time from the "
+        "IMU / odometry stamps and the run clock)")
     aae_reference: Literal["keyframe", "level"] = Field(
         "keyframe", description="tilt relative to the keyframe's attitude (paper) or to level (gravity)")
     reanchor: Literal["level", "steady"] = Field(

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from trenchbot.plugins.inspection.alarms import AlarmRule, summary_alarms
-from trenchbot.plugins.inspection.assessment import GRADE_MEANING, GradingConfig, Reading, grade_segments
+from trenchbot.plugins.inspection.assessment import GRADE_MEANING, Reading, grade_segments
 from trenchbot.plugins.inspection.record import MissionRecord, read_record
 
 LEVEL_COLOURS = {"notice": "#d4a017", "warning": "#e07000", "danger": "#c00000", None: "#555555"}
@@ -80,12 +79,12 @@ def _fmt(x: Any, digits: int = 3) -> str:
 
 
 def _rules(record: MissionRecord) -> dict[str, AlarmRule]:
-    return {name: AlarmRule.model_validate(r) for name, r in record.meta.get("rules", {}).items()}
+    return record.rules()
 
 
 def record_grades(record: MissionRecord) -> list[dict[str, Any]]:
     rules = _rules(record)
-    grading = GradingConfig.model_validate(record.meta.get("grading", {}))
+    grading = record.grading()
     readings = [
         Reading(r["quantity"], r["value"], r["chainage_m"])
         for r in record.readings
@@ -117,7 +116,7 @@ def plot_route_map(record: MissionRecord, out: Path) -> Path:
         x0, y0 = grid.origin.x, grid.origin.y
         ax.imshow(img, cmap="gray", vmin=0, vmax=1, origin="lower", interpolation="nearest",
                   extent=(x0, x0 + grid.width * grid.resolution, y0, y0 + grid.height * grid.resolution))
-    route = np.asarray(record.meta.get("route", []), dtype=float)
+    route = record.route()
     shown = route
     if route.ndim == 2 and len(route) >= 2:
         if record.poses:
@@ -260,22 +259,16 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[str]], *, raw: bool =
 
 
 def _run_summary(folder: Path, record: MissionRecord) -> dict[str, Any]:
-    for name in ("summary.json", "run.json"):
-        p = folder / name
-        if p.is_file():
-            try:
-                data = json.loads(p.read_text())
-                if isinstance(data, dict):
-                    return data
-            except ValueError:
-                continue
-    return dict((record.end or {}).get("summary", {}))
+    return record.run_summary(folder)
 
 
-def write_report(folder: str | Path, *, out: str | Path | None = None, max_frames: int = 24) -> Path:
-    """Render ``folder/report.html`` (or ``out``) and its PNGs from the record in ``folder``."""
+def write_report(folder: str | Path, *, out: str | Path | None = None, max_frames: int = 24,
+                 record: MissionRecord | None = None) -> Path:
+    """Render ``folder/report.html`` (or ``out``) and its PNGs from the record in ``folder`` (or ``record``,
+    read from it already). What the record could not supply is listed in the summary section and left in
+    ``record.warnings``."""
     folder = Path(folder)
-    record = read_record(folder)
+    record = record if record is not None else read_record(folder)
     out_path = Path(out) if out is not None else folder / "report.html"
     fig_dir = out_path.parent / "report"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -316,7 +309,16 @@ def write_report(folder: str | Path, *, out: str | Path | None = None, max_frame
     ]
     if record.bad_lines:
         rows.append(("unreadable record lines", ", ".join(map(str, record.bad_lines[:20]))))
-    parts.append(f"<section id='summary'><h2>Summary</h2>{banner}{_table(['item', 'value'], rows)}</section>")
+
+    def summary_section() -> str:
+        problems = record.problems()
+        damage = ""
+        if problems:
+            damage = ("<div class='partial'><b>Damaged record.</b> What could not be read was skipped:<ul>"
+                      + "".join(f"<li>{_esc(p)}</li>" for p in problems) + "</ul></div>")
+        return f"<section id='summary'><h2>Summary</h2>{banner}{damage}{_table(['item', 'value'], rows)}</section>"
+
+    parts.append(summary_section())
     parts.append(
         f"<section id='route-map'><h2>Route on the map</h2><img class='fig' alt='route map' "
         f"src='{_data_uri(figs['route'])}'></section>"
@@ -395,8 +397,8 @@ def write_report(folder: str | Path, *, out: str | Path | None = None, max_frame
     frames = sorted(record.frames, key=lambda f: (f.get("label") == "periodic", f["t"]))[:max_frames]
     figures = []
     for f in sorted(frames, key=lambda f: f["t"]):
-        path = record.folder / str(f.get("file") or "")
-        if not f.get("file") or not path.is_file():
+        path = record.frame_path(f)
+        if path is None:
             continue
         caption = f"{_esc(f['kind'])} t={f['t']:.1f} s, chainage {_fmt(f.get('chainage_m'), 4)} m, {_esc(f.get('label'))}"
         if f.get("max_c") is not None:
@@ -420,6 +422,7 @@ def write_report(folder: str | Path, *, out: str | Path | None = None, max_frame
         + "<p class='muted'>Confidence: C checked in a stored copy of the source, S secondary source, U assumption."
         "</p></section>"
     )
+    parts[0] = summary_section()  # with the problems found while the sections were built (frames, rules)
     doc = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         f"<title>{title}</title><style>{CSS}</style></head><body>"
@@ -440,13 +443,19 @@ def register_commands(app: Any) -> None:
         folder: Path = typer.Argument(..., help="A run's output folder (with inspection/record.jsonl)."),  # noqa: B008
         out: Path | None = typer.Option(None, "--out", "-o", help="HTML file (default: FOLDER/report.html)."),  # noqa: B008
     ) -> None:
-        """Turn an inspection mission record (also a partial one, from a killed run) into FOLDER/report.html."""
+        """Turn an inspection mission record (also a partial one, from a killed run) into FOLDER/report.html.
+
+        Exit status 0 when a report was written, also from a damaged record (each problem is printed as a
+        warning naming the file and line, and listed in the report); 2 when the record is unusable
+        (missing, empty, no readable line, not a mission record)."""
         from trenchbot.core.errors import ConfigError
 
         if not folder.is_dir():
             raise ConfigError(f"{folder}: no such folder")
-        path = write_report(folder, out=out)
         record = read_record(folder)
+        path = write_report(folder, out=out, record=record)
+        for problem in record.problems():
+            typer.echo(f"warning: {problem}", err=True)
         state = "complete" if record.complete else "partial (the run did not finish)"
         typer.echo(f"report: {path} ({state}; {len(record.readings)} readings, "
                    f"{sum(a.get('change') == 'raised' for a in record.alarms)} alarms)")

@@ -22,7 +22,13 @@ from rich.table import Table
 from trenchbot import __version__
 from trenchbot.core import jsonout
 from trenchbot.core.errors import TrenchbotError
-from trenchbot.core.profile import available_profiles, load_profile, read_yaml
+from trenchbot.core.profile import (
+    available_profiles,
+    empty_profile_reason,
+    load_profile,
+    read_yaml,
+    require_runnable,
+)
 from trenchbot.core.registry import PluginRegistry, default_registry
 
 console = Console()
@@ -133,7 +139,11 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
 
         Exit status 2 when the profile is invalid, with the file, key path and allowed values.
         """
-        resolved = load_profile(profile, overrides or [], registry=reg()).resolved_dict()
+        loaded = load_profile(profile, overrides or [], registry=reg())
+        empty = empty_profile_reason(loaded)
+        if empty is not None:
+            err_console.print(f"[yellow]warning (empty profile):[/] {empty}; `trenchbot run` refuses it")
+        resolved = loaded.resolved_dict()
         if as_json:
             typer.echo(jsonout.dumps(resolved, indent=2))
         else:
@@ -173,6 +183,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
             sets.append(f"mission.duration_s={duration}")
         shortcuts = {"world": world, "fusion": fusion, "record": True if record else None}
         prof = load_profile(profile, sets, registry=reg(), shortcuts=shortcuts)
+        require_runnable(prof, source=profile)
         out_dir = out or Path("runs") / f"{prof.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         runtime = Runtime(prof, registry=reg(), output_dir=out_dir)
         # SIGTERM (a service manager, `kill`) ends the run like Ctrl-C: motors first, then everything.

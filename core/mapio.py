@@ -83,7 +83,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     yaml_path = Path(yaml_path)
     try:
         meta: dict[str, Any] = yaml.safe_load(yaml_path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read map YAML: {exc}", source=str(yaml_path)) from None
     for key in ("image", "resolution", "origin"):
         if key not in meta:

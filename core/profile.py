@@ -28,6 +28,7 @@ naming the file, the key path and what is allowed.
 from __future__ import annotations
 
 import copy
+import difflib
 import importlib.resources
 import math
 import os
@@ -123,13 +124,21 @@ class PluginSpec(_Strict):
     enabled: bool = True
 
 
+#: the longest mission a profile may ask for (s, about 31.7 years): replays use it as "to the end of the log"
+MAX_MISSION_DURATION_S = 1.0e9
+#: the fastest control loop a profile may ask for (Hz)
+MAX_CONTROL_RATE_HZ = 1000.0
+
+
 class MissionSpec(BaseModel):
-    """Mission settings. Plugins that run missions read the extra keys they own."""
+    """Mission settings. Every key is declared: an unknown one (a typo such as ``duraton_s``) is an
+    error naming the key path, the allowed keys and the closest one; values must be finite."""
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    duration_s: float = Field(60.0, gt=0, description="simulated or wall seconds before the run stops")
-    control_rate_hz: float = Field(10.0, gt=0)
+    duration_s: float = Field(60.0, gt=0, le=MAX_MISSION_DURATION_S,
+                              description="simulated or wall seconds before the run stops (at most 1e9)")
+    control_rate_hz: float = Field(10.0, gt=0, le=MAX_CONTROL_RATE_HZ)
     stop_when_finished: bool = Field(True, description="stop when every finite device (a log) is done")
     safety: SafetySpec = Field(
         default_factory=SafetySpec, description="the stale-input guard: wait for sensors while an input is old"
@@ -383,13 +392,69 @@ def validate_profile(
     registry: PluginRegistry | None = None,
     validate_plugins: bool = True,
 ) -> Profile:
+    unknown = unknown_keys(data)
+    problems = [f"{path}: {message}" for _, _, path, message in unknown]
+    known = drop_keys(data, [(section, key) for section, key, _, _ in unknown]) if unknown else data
     try:
-        profile = Profile.model_validate(dict(data))
+        profile = Profile.model_validate(dict(known))
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc), source=source) from None
+        problems.append(format_validation_error(exc))
+    if problems:
+        raise ConfigError("; ".join(problems), source=source, key_path=unknown[0][2] if unknown else None)
     if validate_plugins:
         check_plugins(profile, registry or default_registry(), source=source)
     return profile
+
+
+def unknown_key_message(key: str, allowed: Sequence[str]) -> str:
+    """``unknown key 'duraton_s' (allowed: ...); did you mean 'duration_s'?``"""
+    close = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown key {key!r} (allowed: {', '.join(sorted(allowed))}){hint}"
+
+
+def unknown_keys(data: Mapping[str, Any]) -> list[tuple[str, Any, str, str]]:
+    """(section, key, key path, message) of every unknown key at the top level and in ``mission``, ``robot`` and
+    ``logging``; the message lists the allowed keys and the closest one (did you mean)."""
+    sections: list[tuple[str, Any, type[BaseModel]]] = [("", data, Profile)]
+    for name, model in (("mission", MissionSpec), ("robot", RobotSpec), ("logging", LoggingSpec)):
+        sections.append((name, data.get(name), model))
+    found: list[tuple[str, Any, str, str]] = []
+    for name, section, model in sections:
+        if not isinstance(section, Mapping):
+            continue
+        allowed = list(model.model_fields)
+        for key in section:
+            if str(key) not in model.model_fields:
+                path = f"{name}.{key}" if name else str(key)
+                found.append((name, key, path, unknown_key_message(str(key), allowed)))
+    return found
+
+
+def drop_keys(data: Mapping[str, Any], keys: Sequence[tuple[str, Any]]) -> dict[str, Any]:
+    """A copy of ``data`` without the (section, key) pairs ``keys`` (section "" = the top level)."""
+    out: dict[str, Any] = dict(data)
+    for section, key in keys:
+        if not section:
+            out.pop(key, None)
+        elif isinstance(out.get(section), Mapping):
+            out[section] = {k: v for k, v in out[section].items() if k != key}
+    return out
+
+
+def empty_profile_reason(profile: Profile) -> str | None:
+    """Why ``profile`` has nothing to run (no enabled plugin instance at all), or None when it has some."""
+    if any(spec.enabled for _, _, spec in profile.instances()):
+        return None
+    return (f"profile {profile.name!r} has nothing to run: no enabled devices, perception, slam, planner, "
+            "controllers, fusion or observers (extend a runnable profile, e.g. 'extends: bench')")
+
+
+def require_runnable(profile: Profile, *, source: str | None = None) -> None:
+    """:class:`ConfigError` for a profile with nothing to run (``trenchbot run`` refuses it)."""
+    reason = empty_profile_reason(profile)
+    if reason is not None:
+        raise ConfigError(reason, source=source)
 
 
 def check_plugins(profile: Profile, registry: PluginRegistry, *, source: str) -> None:

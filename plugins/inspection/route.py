@@ -58,6 +58,8 @@ class Route:
             data = yaml.safe_load(p.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"cannot read route file: {exc.strerror}", source=str(p)) from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"not UTF-8 text: byte {exc.start}", source=str(p)) from None
         except yaml.YAMLError as exc:
             raise ConfigError(f"invalid YAML: {exc}", source=str(p)) from None
         if not isinstance(data, dict) or "points" not in data:

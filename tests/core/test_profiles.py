@@ -54,13 +54,13 @@ def cli(*args: str, env_path: Path | None = None) -> Result:
 
 
 def test_extends_merges_mappings_and_replaces_lists(tmp_path):
-    write(tmp_path, "parent", "seed: 3\nmission: {duration_s: 5, waypoints: [1, 2, 3]}\nrobot: {length: 0.6}\n")
-    child = write(tmp_path, "child", "extends: parent\nmission: {waypoints: [9]}\nrobot: {width: 0.4}\n")
+    write(tmp_path, "parent", "seed: 3\nmission: {duration_s: 5}\nshortcuts: {w: [a.b, c.d, e.f]}\nrobot: {length: 0.6}\n")
+    child = write(tmp_path, "child", "extends: parent\nshortcuts: {w: [x.y]}\nrobot: {width: 0.4}\n")
     p = load_profile(str(child), validate_plugins=False)
     assert p.name == "child"
     assert p.seed == 3
     assert p.mission.duration_s == 5
-    assert p.mission.waypoints == [9]  # type: ignore[attr-defined]
+    assert p.shortcuts["w"] == ["x.y"]  # lists are replaced, not merged
     assert (p.robot.length, p.robot.width) == (0.6, 0.4)
 
 

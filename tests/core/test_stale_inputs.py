@@ -416,3 +416,42 @@ def test_bench_nav_goes_on_with_the_lidar_alone_when_the_depth_camera_is_silent(
     episode = depth["episodes"][0]
     assert 8.4 < episode["detected_s"] <= 8.9 and 11.1 <= episode["fresh_s"] <= 11.3
     assert any("LIDAR alone" in note for note in safety["notes"])
+
+
+# --------------------------------------------------------------------------- SLAM: no scans -> degraded
+
+
+@pytest.mark.parametrize(("slam_type", "k", "gap_from"), [("adaptive", 5, 2.0), ("fixed-keyframe", 3, 1.4)])
+def test_a_slam_that_receives_no_scans_for_k_periods_reports_degraded(slam_type: str, k: int, gap_from: float) -> None:
+    from trenchbot.core.context import RuntimeContext
+    from trenchbot.core.messages import WheelOdometry
+    from trenchbot.core.registry import default_registry
+
+    from tests.slam.synthetic import corridor_segments, drive
+
+    context = RuntimeContext()
+    cls = default_registry().get("slam", slam_type)
+    slam = cls({"silent_scans_k": k}, context=context, instance_id="slam")
+    slam.setup()
+    poses = [Pose2D(1.0 + 0.02 * n, 0.0, 0.0) for n in range(60)]
+    silent_until = gap_from + 1.5
+    for message in drive(poses, corridor_segments(20.0)):
+        stamp = message.header.stamp
+        if isinstance(message, LaserScan):
+            if gap_from <= stamp < silent_until:
+                continue  # the LIDAR is silent
+            slam.add_scan(message)
+        elif isinstance(message, WheelOdometry):
+            slam.add_odometry(message)
+        else:
+            slam.add_imu(message)
+        if isinstance(message, WheelOdometry):  # before the scan of the same stamp
+            last_scan = gap_from - 0.1 if gap_from <= stamp <= silent_until else stamp - 0.1
+            if abs(stamp - last_scan - k * 0.1) > 0.05:
+                assert slam.degraded() is (stamp - last_scan > k * 0.1), stamp
+    assert not slam.degraded()
+    assert slam.metrics()["silent_spells"] == 1
+    context.clock.sleep_until(5.9 + 0.1 * k + 0.05)  # the run clock alone: the last scan was at 5.9 s
+    assert slam.degraded()
+    assert slam.metrics()["silent_spells"] == 2
+    slam.close()

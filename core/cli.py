@@ -22,6 +22,7 @@ from rich.table import Table
 from trenchbot import __version__
 from trenchbot.core import jsonout
 from trenchbot.core.errors import TrenchbotError
+from trenchbot.core.fileio import output_size_line
 from trenchbot.core.profile import (
     available_profiles,
     empty_profile_reason,
@@ -222,6 +223,7 @@ def build_app(registry: PluginRegistry | None = None) -> typer.Typer:
                 signal.signal(signal.SIGTERM, previous)
                 signal.signal(signal.SIGINT, previous_int)
         _print_summary(summary.as_dict(), out_dir)
+        console.print(output_size_line(out_dir), highlight=False)
         if summary.status == "error":
             raise typer.Exit(1)
         if summary.status == "interrupted":

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_write_bytes, atomic_write_text
 from trenchbot.core.messages import OccupancyGrid, Pose2D
 
 FREE_PIXEL, OCCUPIED_PIXEL, UNKNOWN_PIXEL = 254, 0, 205
@@ -29,7 +30,7 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path, *, occupied_thresh: flo
     pixels[data >= occupied_thresh * 100] = OCCUPIED_PIXEL
     pixels = pixels[::-1]
     header = f"P5\n# trenchbot map\n{grid.width} {grid.height}\n255\n".encode("ascii")
-    pgm_path.write_bytes(header + pixels.tobytes())
+    atomic_write_bytes(pgm_path, header + pixels.tobytes())
     meta = {
         "image": pgm_path.name,
         "mode": "trinary",
@@ -39,7 +40,7 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path, *, occupied_thresh: flo
         "occupied_thresh": occupied_thresh,
         "free_thresh": free_thresh,
     }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    atomic_write_text(yaml_path, yaml.safe_dump(meta, sort_keys=False))
     return yaml_path
 
 

@@ -39,6 +39,7 @@ from trenchbot.core import jsonout
 from trenchbot.core.clock import Clock, SimulatedClock, WallClock
 from trenchbot.core.context import RuntimeContext
 from trenchbot.core.errors import ConfigError, DeviceError, LifecycleError, TrenchbotError
+from trenchbot.core.fileio import atomic_write_text
 from trenchbot.core.kinds import (
     Actuator,
     ControlInput,
@@ -312,7 +313,7 @@ class Runtime:
         if self.output_dir is not None:
             try:
                 self.output_dir.mkdir(parents=True, exist_ok=True)
-                (self.output_dir / "profile.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+                atomic_write_text(self.output_dir / "profile.yaml", yaml.safe_dump(resolved, sort_keys=False))
             except OSError as exc:
                 raise ConfigError(
                     f"cannot write the run's output folder: {exc.strerror or exc}", source=str(self.output_dir)
@@ -385,7 +386,7 @@ class Runtime:
                 self.summary.observer_errors.append(f"{self._bus.dropped} messages dropped by a slow observer")
         self.summary.wall_time_s = time.perf_counter() - wall_start
         if self.output_dir is not None:
-            (self.output_dir / "summary.json").write_text(jsonout.dumps(self.summary.as_dict(), indent=2, default=str))
+            atomic_write_text(self.output_dir / "summary.json", jsonout.dumps(self.summary.as_dict(), indent=2, default=str))
 
     def _safe(self, iid: str, method: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         try:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from trenchbot.core.fileio import atomic_savefig
 from trenchbot.evaluation.plan import _value_label
 from trenchbot.evaluation.spec import Metric, SweepSpec
 from trenchbot.evaluation.store import ResultStore, atomic_write_text
@@ -347,7 +348,7 @@ def plot_metric(report: SweepReport, metric: Metric, path: Path) -> None:
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
 
 

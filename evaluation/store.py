@@ -19,34 +19,20 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from trenchbot.core import jsonout
+from trenchbot.core import fileio, jsonout
 from trenchbot.core.errors import ConfigError
 
 MANIFEST = "sweep.json"
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 SESSIONS = "sessions.jsonl"
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are ordinary files
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    """Replace ``path`` with ``text`` atomically (:func:`trenchbot.core.fileio.atomic_write_text`)."""
+    fileio.atomic_write_text(path, text)
 
 
 def dump_json(data: Any) -> str:

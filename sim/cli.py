@@ -10,6 +10,7 @@ import typer
 from trenchbot.core import jsonout
 from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_write_text
 
 
 def _parse_pose(text: str) -> tuple[float, float, float]:
@@ -133,6 +134,6 @@ def register_commands(app: typer.Typer) -> None:
 
             summary["png"] = plot_snapshot(snap, png)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(jsonout.dumps(summary, indent=1))
+        atomic_write_text(out, jsonout.dumps(summary, indent=1))
         typer.echo(f"wrote {out}: {summary['scan']['valid_beams']} valid beams, "
                    f"depth valid {summary['depth']['valid_fraction']:.1%}" + (f", {png}" if png else ""))

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from trenchbot.core.fileio import atomic_savefig
 from trenchbot.sim.scene import Scene
 
 
@@ -72,7 +73,7 @@ def plot_world(scene: Scene, out: str | Path) -> None:
     ax2.legend(fontsize=7, loc="best")
     ax2.set_title("floor profile", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    atomic_savefig(fig, out, dpi=110)
     plt.close(fig)
 
 
@@ -142,6 +143,6 @@ def plot_snapshot(snap: Any, out: str | Path) -> dict[str, Any]:
     fig.colorbar(im, ax=ax2, label="depth z (m)", shrink=0.8)
     ax2.set_title("depth image (optical frame)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out, dpi=100)
+    atomic_savefig(fig, out, dpi=100)
     plt.close(fig)
     return drawn

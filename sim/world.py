@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_write_text
 from trenchbot.core.plugin import format_validation_error
 from trenchbot.core.yamlfile import read_yaml_document
 
@@ -332,7 +333,7 @@ class World(_Strict):
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_yaml(), encoding="utf-8")
+        atomic_write_text(path, self.to_yaml())
 
 
 def section_length(section: StraightSection | BendSection) -> float:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_write_text
 from trenchbot.evaluation.adapters.runtime import flatten
 
 
@@ -84,7 +85,7 @@ def cached_rough_bag(artifact_dir: Path, duration: float, seed: int) -> Path:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (cache / "done").is_file():
             record_rough_bag(bag, duration=duration, seed=seed)
-            (cache / "done").write_text("ok\n")
+            atomic_write_text(cache / "done", "ok\n")
     return bag
 
 

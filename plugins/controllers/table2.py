@@ -36,6 +36,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_open, atomic_write_text
 
 CHANNELS = (10, 20, 30)
 FUSIONS = ("traditional", "proposed")
@@ -146,7 +147,7 @@ def prepare_case(case: Case, folder: Path) -> tuple[Path, Path, tuple[float, flo
     data["start"] = [case.start[0], case.start[1], 0.0]
     data["dynamic_obstacles"] = [case.obstacle] if case.obstacle else []
     world_path = folder / "world.yaml"
-    world_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    atomic_write_text(world_path, yaml.safe_dump(data, sort_keys=False))
     world = load_world(world_path)
     scene = scene_for(world)
     map_path = folder / "map.yaml"
@@ -203,7 +204,7 @@ def run_case(case: Case, out: Path) -> dict[str, Any]:
 
 
 def write_csv(rows: Iterable[dict[str, Any]], path: Path) -> None:
-    with path.open("w", newline="") as handle:
+    with atomic_open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(COLUMNS))
         writer.writeheader()
         for row in rows:
@@ -427,7 +428,7 @@ def run_table2_suite(
     paired = {metric: paired_differences(rows, metric) for metric, _, _, _ in PAIRED}
     text = format_table(aggregate(rows), pairs=pairs, repeats=repeats, machine=f"{os.cpu_count()} cores",
                         paired=paired)
-    (out / "table2.md").write_text(text)
+    atomic_write_text(out / "table2.md", text)
     return rows, text
 
 

@@ -13,8 +13,16 @@ This view keeps that layout (rerun blueprint, three columns):
 
 It reads the alarm engine's output from the ``inspection-monitor`` (instance ``monitor``) and the
 images from the bus. By default it writes ``OUTPUT_DIR/inspection/operator.rrd`` and serves the
-view on localhost (gRPC ``grpc_port`` and a web viewer on ``web_port``, no browser opened); set
-``serve: false`` for a file only, ``sink: memory`` in tests.
+view on 127.0.0.1 only (gRPC ``grpc_port``; the web viewer on ``web_port``, the rerun CLI as a child
+process, no browser opened); ``bind`` another address (with a warning: no authentication) to
+serve the network; ``serve: false`` for a file only, ``sink: memory`` in tests.
+
+Size budget (the default): chunks batched over ``batch_s``, images at most ``image_rate_hz`` per camera, depth and IR at
+1/``image_scale`` of the resolution (depth in mm as uint16, IR and HD as JPEG of ``jpeg_quality``),
+the map only when its occupied cells changed (checked every ``map_every_s``). ``full_rate: true``
+records every image at full resolution, lossless (depth float32 metres), and the map every
+``map_every_s``. The recording is flushed every ``flush_every_s`` of wall time, so a killed run
+loses at most that much; ``trenchbot report DIR`` repairs the footer it leaves out.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 from trenchbot.core.errors import PluginError
 from trenchbot.core.kinds import Observer, RunInfo
 from trenchbot.core.messages import DepthImage, Image, Message, Pose2D, stamp_of
@@ -37,6 +45,7 @@ from trenchbot.plugins.inspection.monitor import (
     thermal_celsius,
 )
 from trenchbot.plugins.inspection.record import RECORD_DIR
+from trenchbot.plugins.observers.rerun_serving import Flusher, LiveServer, normalise_bind, serve
 
 LEVEL_RGB = {"notice": (212, 160, 23), "warning": (224, 112, 0), "danger": (200, 0, 0)}
 GAS_PLOTS = {"o2": "O2 (%vol)", "ch4": "CH4 (%LEL)", "co": "CO (ppm)", "h2s": "H2S (ppm)"}
@@ -81,13 +90,27 @@ class OperatorView(Observer):
         monitor: str = Field("monitor", description="instance id of the inspection-monitor")
         sink: Literal["file", "memory", "none"] = Field("file", description="file: OUTPUT_DIR/inspection/operator.rrd")
         path: str | None = Field(None, description="recording file (default OUTPUT_DIR/inspection/operator.rrd)")
-        serve: bool = Field(True, description="serve the live view on localhost (gRPC + web viewer)")
-        bind: str = Field("127.0.0.1", description="address the live view listens on (0.0.0.0: every interface)")
+        serve: bool = Field(True, description="serve the live view (gRPC, and the web viewer) on `bind`")
+        bind: str = Field("127.0.0.1", description="address the live view listens on; anything but a loopback "
+                          "address (0.0.0.0: every interface) prints a warning: the stream has no authentication")
         grpc_port: int = Field(9877, ge=1, le=65535)
+        web_viewer: bool = Field(True, description="also serve the browser viewer on bind:web_port")
         web_port: int = Field(9091, ge=1, le=65535)
-        image_rate_hz: float = Field(2.0, gt=0, description="most images per second per camera")
-        map_every_s: float = Field(5.0, gt=0)
+        full_rate: bool = Field(False, description="every image at full resolution, lossless; the map every "
+                                "map_every_s (no size budget)")
+        image_rate_hz: float = Field(1.0, gt=0, description="most images per second per camera (budget)")
+        image_scale: int = Field(2, ge=1, le=16, description="depth / IR / HD images at 1/n of the resolution (budget)")
+        jpeg_quality: int = Field(80, ge=1, le=100, description="IR and HD images as JPEG of this quality (budget)")
+        map_every_s: float = Field(5.0, gt=0, description="check the SLAM map this often (budget: log it if changed)")
         status_every_s: float = Field(1.0, gt=0)
+        flush_every_s: float = Field(2.0, ge=0, description="flush the recording this often (wall s; 0: at the end)")
+        batch_s: float = Field(1.0, gt=0, description="rerun's chunk batching period (wall s): longer, fewer and "
+                               "larger chunks (each chunk carries about 1 kB of schema)")
+
+        @field_validator("bind")
+        @classmethod
+        def _bind(cls, value: str) -> str:
+            return normalise_bind(value)
 
     config: Config
 
@@ -106,6 +129,10 @@ class OperatorView(Observer):
         self.rec: Any = None
         self.file: Path | None = None
         self.url: str | None = None
+        self.web_url: str | None = None
+        self.live: LiveServer | None = None
+        self.flusher = Flusher(self.config.flush_every_s)
+        self._map_key: tuple[int, int] | None = None
         self.monitor: InspectionMonitor | None = None
         self._lock = threading.RLock()
         self._last_image: dict[str, float] = {}
@@ -124,7 +151,8 @@ class OperatorView(Observer):
     def on_run_start(self, info: RunInfo) -> None:
         rr = self.rr
         self.monitor = self.context.instance(self.config.monitor, InspectionMonitor)
-        self.rec = rr.RecordingStream("trenchbot-operator", recording_id=f"{info.profile_name}-{info.seed}")
+        self.rec = rr.RecordingStream("trenchbot-operator", recording_id=f"{info.profile_name}-{info.seed}",
+                                      batcher_config=rr.ChunkBatcherConfig(flush_tick=self.config.batch_s))
         sinks: list[Any] = []
         if self.config.sink == "file":
             if self.config.path:
@@ -137,22 +165,20 @@ class OperatorView(Observer):
         elif self.config.sink == "memory":
             self.memory = self.rec.memory_recording()
         if self.config.serve:
+            c = self.config
             try:
-                server = rr.GrpcServerSink(bind_ip=self.config.bind, port=self.config.grpc_port)
-                sinks.append(server)
-                self.url = str(server.uri)
+                self.live = serve(rr, who="operator view", bind=c.bind, grpc_port=c.grpc_port,
+                                  web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+                sinks.append(self.live.sink)
+                self.url = self.live.url
+                self.web_url = self.live.web.address if self.live.web is not None else None
+                self.context.log.info("operator view: %s (gRPC %s; `rerun --connect %s`)",
+                                      self.web_url or "no web viewer", self.url, self.url)
             except Exception as exc:  # a busy port must not stop the mission
-                self.context.log.warning("operator view: cannot serve on %s: %s; recording only", self.config.bind, exc)
+                self.context.log.warning("operator view: cannot serve on %s: %s; recording only", c.bind, exc)
                 self.url = None
         if sinks:
             self.rec.set_sinks(*sinks)
-        if self.url is not None:
-            try:
-                rr.serve_web_viewer(connect_to=self.url, open_browser=False, web_port=self.config.web_port)
-                self.context.log.info("operator view: http://%s:%d (gRPC %s)", self.config.bind,
-                                      self.config.web_port, self.url)
-            except Exception as exc:
-                self.context.log.warning("operator view: web viewer not started: %s (gRPC at %s)", exc, self.url)
         self.rec.send_blueprint(figure16_blueprint())
         self._static()
         self.monitor.subscribe(self._on_line)
@@ -211,9 +237,13 @@ class OperatorView(Observer):
         if rec is not None:
             rec.flush()
             self.rec = None
+        live = getattr(self, "live", None)
+        if live is not None and live.web is not None:
+            live.web.close()
 
     def report(self) -> dict[str, Any]:
-        return {"operator_view": {"recording": str(self.file) if self.file else None, "url": self.url}}
+        return {"operator_view": {"recording": str(self.file) if self.file else None, "url": self.url,
+                                  "web_viewer": self.web_url}}
 
     # ------------------------------------------------------------------ the monitor's lines
 
@@ -251,6 +281,7 @@ class OperatorView(Observer):
                                              if fields.get("waiting") else rr.TextLogLevel.INFO))
                 self._log_status(force=True)
             self.logged += 1
+            self.flusher.maybe(rec)
 
     def _reading(self, fields: dict[str, Any]) -> None:
         rr, rec = self.rr, self.rec
@@ -302,6 +333,11 @@ class OperatorView(Observer):
         rows, cols = np.nonzero(grid.occupied_mask())
         if rows.size == 0:
             return
+        if not self.config.full_rate:  # the budget: only a map whose occupied cells changed
+            key = (int(rows.size), hash((rows.tobytes(), cols.tobytes(), grid.width, grid.height)))
+            if key == self._map_key:
+                return
+            self._map_key = key
         pts = grid.cell_centres(rows, cols)
         self.rec.log("map/occupied", self.rr.Points2D(_flip(pts), radii=grid.resolution / 2, colors=(40, 40, 40)))
 
@@ -344,20 +380,30 @@ class OperatorView(Observer):
                 return
             t = stamp_of(message)
             kind = "depth" if isinstance(message, DepthImage) else self.monitor._image_kind(message)
-            if kind is None or t - self._last_image.get(kind, -math.inf) < 1.0 / self.config.image_rate_hz:
+            if kind is None:
+                return
+            full = self.config.full_rate
+            if not full and t - self._last_image.get(kind, -math.inf) < 1.0 / self.config.image_rate_hz - 1e-6:
                 return
             self._last_image[kind] = t
             rr, rec = self.rr, self.rec
             rec.set_time("time", duration=t)
+            n = 1 if full else self.config.image_scale
             if isinstance(message, DepthImage):
-                depth = np.nan_to_num(message.depth, nan=0.0)
-                rec.log("camera/depth", rr.DepthImage(depth.astype(np.float32), meter=1.0))
-            elif kind == "ir":
-                celsius = thermal_celsius(message)
-                rec.log("camera/ir", rr.Image(colourise(celsius)))
+                depth = np.nan_to_num(np.asarray(message.depth)[::n, ::n], nan=0.0, posinf=0.0, neginf=0.0)
+                if full:
+                    rec.log("camera/depth", rr.DepthImage(depth.astype(np.float32), meter=1.0))
+                else:  # millimetres: 0.001 m steps, half the bytes of float32
+                    mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
+                    rec.log("camera/depth", rr.DepthImage(mm, meter=1000.0))
             else:
-                rec.log("camera/hd", rr.Image(colour_rgb(message)))
+                rgb = colourise(thermal_celsius(message)) if kind == "ir" else colour_rgb(message)
+                rgb = np.ascontiguousarray(rgb[::n, ::n])
+                image = rr.Image(rgb)
+                rec.log(f"camera/{'ir' if kind == 'ir' else 'hd'}",
+                        image if full else image.compress(jpeg_quality=self.config.jpeg_quality))
             self.logged += 1
+            self.flusher.maybe(rec)
 
 
 def _quantity(name: str) -> Any:

@@ -33,6 +33,7 @@ from typing import IO, Any
 
 import numpy as np
 from trenchbot.core.errors import LogFormatError
+from trenchbot.core.fileio import atomic_open
 from trenchbot.core.messages import OccupancyGrid
 
 RECORD_DIR = "inspection"
@@ -92,23 +93,20 @@ class RecordWriter:
         with self._lock:
             self._frame_count += 1
             name = f"{self._frame_count:05d}-{kind}.png"
-        tmp = self.frames_dir / f".{name}.tmp.png"
-        matplotlib.image.imsave(tmp, rgb)
-        os.replace(tmp, self.frames_dir / name)
+        with atomic_open(self.frames_dir / name, "wb") as fh:
+            matplotlib.image.imsave(fh, rgb, format="png")
         self.write("frame", t, kind=kind, file=f"{FRAMES_DIR}/{name}", label=label, **fields)
         return name
 
     def save_map(self, grid: OccupancyGrid) -> None:
         """Replace ``map.npz`` atomically with the grid."""
-        tmp = self.folder / ".map.tmp.npz"
-        with open(tmp, "wb") as fh:
+        with atomic_open(self.folder / MAP_FILE, "wb") as fh:
             np.savez_compressed(
                 fh,
                 data=grid.data,
                 resolution=np.float64(grid.resolution),
                 origin=np.array([grid.origin.x, grid.origin.y, grid.origin.yaw]),
             )
-        os.replace(tmp, self.folder / MAP_FILE)
 
     def close(self) -> None:
         with self._lock:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from trenchbot.core.fileio import atomic_savefig, atomic_write_text
 from trenchbot.plugins.inspection.alarms import AlarmRule, summary_alarms
 from trenchbot.plugins.inspection.assessment import GRADE_MEANING, Reading, grade_segments
 from trenchbot.plugins.inspection.record import MissionRecord, read_record
@@ -155,7 +156,7 @@ def plot_route_map(record: MissionRecord, out: Path) -> Path:
     ax.set_title("Route on the map, robot track by mission state, anomalies (stars)")
     ax.legend(loc="upper right", fontsize=7, markerscale=3)
     fig.tight_layout()
-    fig.savefig(out)
+    atomic_savefig(fig, out)
     plt.close(fig)
     return out
 
@@ -197,7 +198,7 @@ def plot_readings(record: MissionRecord, out: Path) -> Path:
     axes[-1, 0].set_xlabel("chainage (m)")
     fig.suptitle("Readings along the chainage, with alarm thresholds (dashed) and alarms (vertical lines)")
     fig.tight_layout()
-    fig.savefig(out)
+    atomic_savefig(fig, out)
     plt.close(fig)
     return out
 
@@ -215,7 +216,7 @@ def plot_grades(grades: Sequence[dict[str, Any]], out: Path) -> Path:
     ax.set_title("Condition per segment (A good, B fair, C poor, D bad)")
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out)
+    atomic_savefig(fig, out)
     plt.close(fig)
     return out
 
@@ -244,7 +245,7 @@ def plot_navigation(record: MissionRecord, out: Path) -> Path:
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out)
+    atomic_savefig(fig, out)
     plt.close(fig)
     return out
 
@@ -429,9 +430,7 @@ def write_report(folder: str | Path, *, out: str | Path | None = None, max_frame
         f"<header><h1>{title}</h1><div>trenchbot inspection mission record {_esc(str(record.folder))}</div></header>"
         f"<main>{''.join(parts)}</main></body></html>"
     )
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    tmp.write_text(doc, encoding="utf-8")
-    tmp.replace(out_path)
+    atomic_write_text(out_path, doc)
     return out_path
 
 
@@ -449,11 +448,14 @@ def register_commands(app: Any) -> None:
         warning naming the file and line, and listed in the report); 2 when the record is unusable
         (missing, empty, no readable line, not a mission record)."""
         from trenchbot.core.errors import ConfigError
+        from trenchbot.plugins.observers.rerun_serving import repair_report
 
         if not folder.is_dir():
             raise ConfigError(f"{folder}: no such folder")
         record = read_record(folder)
         path = write_report(folder, out=out, record=record)
+        for line in repair_report(folder):  # a killed run's .rrd has no footer: rewrite it (rerun_serving)
+            typer.echo(line)
         for problem in record.problems():
             typer.echo(f"warning: {problem}", err=True)
         state = "complete" if record.complete else "partial (the run did not finish)"

@@ -10,6 +10,14 @@ Entity layout (one 2D map view, one robot-frame view, time series, images):
 - ``camera/<source>``: depth and other images; ``series/...``: IMU, attitude, commands, environment.
 
 The timeline ``time`` is the run clock (simulated or wall) in seconds.
+
+``serve: true`` adds a gRPC server on ``bind`` (127.0.0.1 by default; any other address prints a
+warning: no authentication) beside the file, and the web viewer on ``bind:web_port`` (the rerun
+CLI as a child process; rerun's in-process web viewer ignores the bind address). Size budget (the
+default): images at most ``image_rate_hz`` per source at 1/``image_scale`` of the resolution,
+scans at most ``scan_rate_hz`` per source, occupancy grids only when changed; ``full_rate: true``
+records every message as it came. The file is flushed every ``flush_every_s`` (wall) so that a
+killed run loses at most that much; ``trenchbot report DIR`` repairs the missing footer.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 from trenchbot.core.errors import PluginError
 from trenchbot.core.kinds import Observer, RunInfo
 from trenchbot.core.messages import (
@@ -45,6 +53,7 @@ from trenchbot.core.messages import (
 )
 from trenchbot.core.messages import Path as PathMessage
 from trenchbot.core.plugin import PluginConfig
+from trenchbot.plugins.observers.rerun_serving import Flusher, LiveServer, normalise_bind, serve
 
 SOURCE_COLOURS = {
     ScanSource.NONE.value: (120, 120, 120),
@@ -60,10 +69,25 @@ class RerunRecorder(Observer):
 
     class Config(PluginConfig):
         path: str = Field("recording.rrd", description="file name, relative to the run's output folder")
-        serve: bool = Field(False, description="also serve a live web viewer on localhost")
+        serve: bool = Field(False, description="also serve the live stream (gRPC, and the web viewer) on `bind`")
+        bind: str = Field("127.0.0.1", description="address the live stream listens on; anything but a loopback "
+                          "address (0.0.0.0: every interface) prints a warning: the stream has no authentication")
+        grpc_port: int = Field(9876, ge=1, le=65535)
+        web_viewer: bool = Field(True, description="with serve: also the browser viewer on bind:web_port")
         web_port: int = Field(9090, ge=1, le=65535)
         imu_every: int = Field(10, ge=1, description="record every n-th IMU sample")
         max_trajectory: int = Field(100_000, ge=10, description="poses kept per trajectory line")
+        full_rate: bool = Field(False, description="every message as it came (no size budget)")
+        image_rate_hz: float = Field(1.0, gt=0, description="most images per second per source (budget)")
+        image_scale: int = Field(2, ge=1, le=16, description="images at 1/n of the resolution (budget)")
+        scan_rate_hz: float = Field(5.0, gt=0, description="most scans per second per source (budget)")
+        flush_every_s: float = Field(2.0, ge=0, description="flush the file this often (wall s; 0: at the end)")
+        batch_s: float = Field(1.0, gt=0, description="rerun's chunk batching period (wall s)")
+
+        @field_validator("bind")
+        @classmethod
+        def _bind(cls, value: str) -> str:
+            return normalise_bind(value)
 
     config: Config
 
@@ -80,27 +104,71 @@ class RerunRecorder(Observer):
         self._imu_count = 0
         self._trajectories: dict[str, list[tuple[float, float]]] = {}
         self._slam_pose: PoseStamped | None = None
+        self._last: dict[str, float] = {}
+        self._grids: dict[str, int] = {}
+        self.url: str | None = None
+        self.web_url: str | None = None
+        self.live: LiveServer | None = None
+        self.flusher = Flusher(self.config.flush_every_s)
         self.logged = 0
 
     def on_run_start(self, info: RunInfo) -> None:
-        rr = self.rr
-        self.rec = rr.RecordingStream("trenchbot", recording_id=f"{info.profile_name}-{info.seed}")
+        rr, c = self.rr, self.config
+        self.rec = rr.RecordingStream("trenchbot", recording_id=f"{info.profile_name}-{info.seed}",
+                                      batcher_config=rr.ChunkBatcherConfig(flush_tick=c.batch_s))
         folder = Path(info.output_dir) if info.output_dir else Path.cwd()
         folder.mkdir(parents=True, exist_ok=True)
-        self.file = folder / self.config.path
-        if self.config.serve:
-            url = self.rec.serve_grpc()
-            rr.serve_web_viewer(connect_to=url, open_browser=False, web_port=self.config.web_port)
-            self.rec.set_sinks(rr.FileSink(str(self.file)), rr.GrpcSink(url))
-        else:
-            self.rec.save(str(self.file))
+        self.file = folder / c.path
+        sinks: list[Any] = [rr.FileSink(str(self.file))]
+        if c.serve:
+            try:
+                self.live = serve(rr, who="rerun recorder", bind=c.bind, grpc_port=c.grpc_port,
+                                  web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+                sinks.append(self.live.sink)
+                self.url = self.live.url
+                self.web_url = self.live.web.address if self.live.web is not None else None
+                self.context.log.info("rerun recorder: %s (gRPC %s; `rerun --connect %s`)",
+                                      self.web_url or "no web viewer", self.url, self.url)
+            except Exception as exc:  # a busy port must not stop the run
+                self.context.log.warning("rerun recorder: cannot serve on %s: %s; recording only", c.bind, exc)
+        self.rec.set_sinks(*sinks)
         self.rec.log("map", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def _due(self, key: str, t: float, rate_hz: float) -> bool:
+        """Budget: whether ``key`` may log at ``t`` (at most ``rate_hz``); always with ``full_rate``."""
+        if self.config.full_rate:
+            return True
+        if t - self._last.get(key, -math.inf) < 1.0 / rate_hz - 1e-6:  # stamps a period apart, within rounding
+            return False
+        self._last[key] = t
+        return True
 
     def on_message(self, source: str, message: Message) -> None:
         if self.rec is None:
             return
+        t = stamp_of(message)
+        if not self._wanted(source, message, t):
+            return
+        self._log_message(source, message, t)
+        self.flusher.maybe(self.rec)
+
+    def _wanted(self, source: str, message: Message, t: float) -> bool:
+        c = self.config
+        if isinstance(message, DepthImage | Image):
+            return self._due(f"image/{source}/{message.header.frame_id}", t, c.image_rate_hz)
+        if isinstance(message, FusedScan | LaserScan):
+            return self._due(f"scan/{source}/{type(message).__name__}/{message.header.frame_id}", t, c.scan_rate_hz)
+        if isinstance(message, OccupancyGrid) and not c.full_rate:
+            key = hash((message.data.tobytes(), message.resolution, message.origin.x, message.origin.y))
+            if self._grids.get(source) == key:
+                return False
+            self._grids[source] = key
+        return True
+
+    def _log_message(self, source: str, message: Message, t: float) -> None:
         rr, rec = self.rr, self.rec
-        rec.set_time("time", duration=stamp_of(message))
+        n = 1 if self.config.full_rate else self.config.image_scale
+        rec.set_time("time", duration=t)
         self.logged += 1
         if isinstance(message, FusedScan):
             xy = _scan_xy(message.scan, valid_only=False)
@@ -127,10 +195,11 @@ class RerunRecorder(Observer):
         elif isinstance(message, OccupancyGrid):
             rec.log(f"grid/{source}", rr.Image(_grid_image(message)))
         elif isinstance(message, DepthImage):
-            depth = np.nan_to_num(message.depth, nan=0.0)
-            rec.log(f"camera/{source}", rr.DepthImage((depth * 1000).astype(np.uint16), meter=1000.0))
+            depth = np.nan_to_num(np.asarray(message.depth)[::n, ::n], nan=0.0, posinf=0.0, neginf=0.0)
+            mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
+            rec.log(f"camera/{source}", rr.DepthImage(mm, meter=1000.0))
         elif isinstance(message, Image):
-            rec.log(f"camera/{source}", rr.Image(np.asarray(message.data)))
+            rec.log(f"camera/{source}", rr.Image(np.ascontiguousarray(np.asarray(message.data)[::n, ::n])))
         elif isinstance(message, ImuSample):
             self._imu_count += 1
             if self._imu_count % self.config.imu_every == 0:
@@ -195,9 +264,13 @@ class RerunRecorder(Observer):
         if getattr(self, "rec", None) is not None:
             self.rec.flush()
             self.rec = None
+        live = getattr(self, "live", None)
+        if live is not None and live.web is not None:
+            live.web.close()
 
     def report(self) -> dict[str, Any]:
-        return {"recording": str(self.file) if self.file else None}
+        return {"recording": str(self.file) if self.file else None, "recording_url": self.url,
+                "recording_web_viewer": self.web_url}
 
 
 def _scan_xy(scan: LaserScan, *, valid_only: bool = True) -> np.ndarray:

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from trenchbot.core.fileio import atomic_savefig
 from trenchbot.core.kinds import PlanResult
 from trenchbot.core.messages import OccupancyGrid
 
@@ -48,7 +49,7 @@ def draw_plan(grid: OccupancyGrid, costmap: Any, result: PlanResult, start: tupl
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    atomic_savefig(fig, out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -80,6 +81,6 @@ def draw_scenes(scenes: Sequence[Any], planners: Sequence[str], out: Path) -> Pa
         ax.set_title(scene.name)
         ax.legend(fontsize=7, loc="center")
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100, bbox_inches="tight")
+    atomic_savefig(fig, out, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return out

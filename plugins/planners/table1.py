@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from trenchbot.core import jsonout
 from trenchbot.core.errors import ConfigError
+from trenchbot.core.fileio import atomic_write_text
 from trenchbot.core.kinds import PlanResult
 from trenchbot.plugins.planners.scenes import Scene, table1_scenes
 
@@ -71,8 +72,8 @@ def run_table1_suite(out: Path = DEFAULT_OUT, *, seeds: int = 10, repeats: int =
         return outcome, None
     scenes = table1_scenes(scene_seed, source)
     table = table_from_sweep(out, scenes, source=source, seeds=seeds, repeats=repeats, scene_seed=scene_seed)
-    (out / "table1.json").write_text(jsonout.dumps(table, indent=2, default=float) + "\n", encoding="utf-8")
-    (out / "table1.md").write_text("```\n" + format_table(table) + "\n```\n", encoding="utf-8")
+    atomic_write_text(out / "table1.json", jsonout.dumps(table, indent=2, default=float) + "\n")
+    atomic_write_text(out / "table1.md", "```\n" + format_table(table) + "\n```\n")
     if png is not None:
         from trenchbot.plugins.planners.drawing import draw_scenes
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from trenchbot.core.errors import LogFormatError
+from trenchbot.core.fileio import atomic_write_text
 from trenchbot.plugins.slam.geometry import between, wrap
 
 
@@ -142,7 +143,7 @@ def write_tum(path: str | Path, stamps: np.ndarray, poses: np.ndarray, z: float 
         f"{t:.6f} {p[0]:.6f} {p[1]:.6f} {z:.6f} 0 0 {math.sin(h):.9f} {math.cos(h):.9f}"
         for t, p, h in zip(stamps, poses, half, strict=True)
     ]
-    path.write_text("\n".join(lines) + ("\n" if lines else ""))
+    atomic_write_text(path, "\n".join(lines) + ("\n" if lines else ""))
     return path
 
 

@@ -9,6 +9,7 @@ and profiles without hardware.
 from __future__ import annotations
 
 import math
+import signal
 import time
 from typing import Annotated, Any
 
@@ -46,6 +47,7 @@ def probe_lidar(
     timeout: float = 3.0,
     pwm: int = 660,
     spinup: float = 0.5,
+    against: str | None = None,
 ) -> None:
     from trenchbot.plugins.sensors.rplidar import protocol as p
     from trenchbot.plugins.sensors.rplidar.client import RplidarClient
@@ -82,9 +84,13 @@ def probe_lidar(
         assembler = RevolutionAssembler("start" if mode == "standard" else "wrap")
         printed = 0
         last = time.monotonic()
+        got: list[dict[str, Any]] = []
         while printed < scans:
             for rev in assembler.feed(client.read_measurements(), time.monotonic()):
-                typer.echo(jsonout.dumps(rev.as_json()))
+                if against is None:
+                    typer.echo(jsonout.dumps(rev.as_json()))
+                else:
+                    got.append(rev.as_json())
                 printed += 1
                 last = time.monotonic()
                 if printed >= scans:
@@ -102,6 +108,26 @@ def probe_lidar(
         except DeviceError:
             pass
         link.close()
+    if against is not None:
+        print_coverage(got, against)
+
+
+def print_coverage(scans: list[dict[str, Any]], record: str, settle_s: float = 0.5) -> None:
+    """One line per scan: how much of one sent revolution it holds and how many of its points were never
+    sent, against a ``probe fake lidar --record`` file; then a summary line."""
+    from trenchbot.plugins.sensors.rplidar.fake import read_sent_record, scan_coverage
+
+    time.sleep(settle_s)  # the fake appends the revolutions it finished every 0.1 s
+    coverage = scan_coverage(scans, read_sent_record(record))
+    for k, c in enumerate(coverage):
+        typer.echo(jsonout.dumps({"scan": k, "points": c.points, "held": round(c.best_fraction, 4),
+                                  "never_sent": c.never_sent, "never_sent_fraction": round(c.never_sent_fraction, 4)}))
+    if coverage:
+        points = sum(c.points for c in coverage)
+        typer.echo(jsonout.dumps({
+            "scans": len(coverage), "held_min": round(min(c.best_fraction for c in coverage), 4),
+            "held_mean": round(sum(c.best_fraction for c in coverage) / len(coverage), 4),
+            "never_sent_fraction": round(sum(c.never_sent for c in coverage) / max(points, 1), 4)}))
 
 
 def probe_imu(bus: str, address: str, samples: int, fifo: bool, calibrate: int, as_json: bool,
@@ -231,26 +257,67 @@ def probe_depth(redist: str | None, frames: int, fake: bool, as_json: bool) -> N
         device.close()
 
 
-def serve_fake(kind: str, link: str | None, seconds: float, speedup: float) -> None:
+def parse_fault_option(text: str) -> dict[str, Any]:
+    """``KIND:AT_S:FOR_S[:RATE]`` (``--fault garbage:2:1:0.3``) -> a fault spec mapping."""
+    parts = text.split(":")
+    if len(parts) not in (3, 4):
+        raise ConfigError(f"--fault must be KIND:AT_S:FOR_S[:RATE], got {text!r}")
+    spec: dict[str, Any] = {"kind": parts[0]}
+    for key, value in zip(("at_s", "for_s", "rate"), parts[1:], strict=False):
+        try:
+            spec[key] = float(value)
+        except ValueError:
+            raise ConfigError(f"--fault {text!r}: {key} must be a number, got {value!r}") from None
+    return spec
+
+
+def serve_fake(kind: str, link: str | None, seconds: float, speedup: float, *, seed: int = 0,
+               faults: list[str] | None = None, stray_rate: float = 0.0, corrupt_rate: float = 0.0,
+               record: str | None = None) -> None:
+    """Serve one fake until ``seconds`` pass (0 = forever), Ctrl-C, SIGTERM or SIGHUP; its link goes with it."""
+    from trenchbot.core.faults import parse_faults
     from trenchbot.plugins.sensors.chassis.fake import FakeChassis
     from trenchbot.plugins.sensors.envboard.fake import FakeEnvBoard
     from trenchbot.plugins.sensors.pty_fake import PtyFake
-    from trenchbot.plugins.sensors.rplidar.fake import FakeRplidar
+    from trenchbot.plugins.sensors.rplidar.fake import FakeRplidar, write_sent_record
 
     fakes: dict[str, type[PtyFake]] = {"lidar": FakeRplidar, "chassis": FakeChassis, "env": FakeEnvBoard}
     if kind not in fakes:
         raise ConfigError(f"fake device must be one of {', '.join(fakes)}, got {kind!r}")
-    fake = FakeRplidar(link=link, speedup=speedup) if kind == "lidar" else fakes[kind](link=link)
-    fake.start()
-    typer.echo(jsonout.dumps({"device": kind, "port": fake.port}), err=False)
+    if not 0 <= stray_rate <= 1 or not 0 <= corrupt_rate <= 1:
+        raise ConfigError("--stray-rate and --corrupt-rate must be within 0..1")
+    if record is not None and kind != "lidar":
+        raise ConfigError("--record is for the lidar fake (the revolutions it sent)")
+    specs = parse_faults([parse_fault_option(text) for text in faults or []], where="--fault")
+    fake: PtyFake
+    if kind == "lidar":
+        fake = FakeRplidar(link=link, speedup=speedup, seed=seed, faults=specs, stray_rate=stray_rate)
+    else:
+        fake = fakes[kind](link=link, seed=seed, faults=specs)  # type: ignore[call-arg]
+    fake.faults.corrupt_rate = corrupt_rate
+
+    def terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt  # unwinds to the finally below, which removes the link
+
+    previous = {sig: signal.signal(sig, terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    written = 0
     try:
+        fake.start()
+        typer.echo(jsonout.dumps({"device": kind, "port": fake.port}), err=False)
         end = time.monotonic() + seconds if seconds > 0 else math.inf
         while time.monotonic() < end:
             time.sleep(0.1)
+            if record is not None and isinstance(fake, FakeRplidar):
+                done = fake.complete_revolutions()
+                if len(done) > written:  # appended as they complete, so a reader can compare at any time
+                    write_sent_record(record, done[written:], append=written > 0)
+                    written = len(done)
     except KeyboardInterrupt:
         pass
     finally:
         fake.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def register_commands(app: typer.Typer) -> None:
@@ -267,13 +334,16 @@ def register_commands(app: typer.Typer) -> None:
         timeout: Annotated[float, typer.Option("--timeout", help="Seconds to wait for an answer or a revolution.")] = 3.0,
         pwm: Annotated[int, typer.Option("--pwm", help="Motor PWM 1..1023.")] = 660,
         spinup: Annotated[float, typer.Option("--spinup", help="Seconds to let the motor spin up.")] = 0.5,
+        against: Annotated[str | None, typer.Option(
+            "--against", help="With --scans: instead of the points, print per scan how much of one revolution "
+            "it holds, against a 'probe fake lidar --record' file.")] = None,
     ) -> None:
         """RPLIDAR A2: device info and health, or N revolutions in the device's own clockwise degrees.
 
         Each --scans line is {"angles_deg": [...], "ranges_m": [...], "qualities": [...]}, invalid
         (zero-distance) points left out.
         """
-        probe_lidar(port, baud, mode, info, scans, as_json, timeout, pwm, spinup)
+        probe_lidar(port, baud, mode, info, scans, as_json, timeout, pwm, spinup, against)
 
     @probe.command("imu")
     def imu_cmd(
@@ -327,6 +397,20 @@ def register_commands(app: typer.Typer) -> None:
         link: Annotated[str | None, typer.Option("--link", help="Also make this symlink to the pty.")] = None,
         seconds: Annotated[float, typer.Option("--seconds", help="Serve this long (0 = until Ctrl-C).")] = 0.0,
         speedup: Annotated[float, typer.Option("--speedup", help="Lidar: stream this many times faster.")] = 1.0,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the fake's noise and faults.")] = 0,
+        fault: Annotated[list[str] | None, typer.Option(
+            "--fault", help="KIND:AT_S:FOR_S[:RATE], kind silence|garbage|disconnect|freeze (repeatable).")] = None,
+        stray_rate: Annotated[float, typer.Option(
+            "--stray-rate", help="Insert a random byte before a byte with this probability (line noise).")] = 0.0,
+        corrupt_rate: Annotated[float, typer.Option(
+            "--corrupt-rate", help="Replace a byte with a random one with this probability.")] = 0.0,
+        record: Annotated[str | None, typer.Option(
+            "--record", help="Lidar: append every revolution sent to this file (JSON lines).")] = None,
     ) -> None:
-        """Serve a simulated device on a pseudo-terminal; prints {"device", "port"} and serves until Ctrl-C."""
-        serve_fake(device, link, seconds, speedup)
+        """Serve a simulated device on a pseudo-terminal; prints {"device", "port"} and serves until Ctrl-C.
+
+        The --link symlink must not exist yet (an existing path is never replaced); it is removed on
+        exit, Ctrl-C, SIGTERM and SIGHUP.
+        """
+        serve_fake(device, link, seconds, speedup, seed=seed, faults=fault, stray_rate=stray_rate,
+                   corrupt_rate=corrupt_rate, record=record)

@@ -88,7 +88,7 @@ def test_node_decoder_resynchronises_after_garbage_and_corruption(
     stream = b"".join(p.encode_node(*n) for n in nodes)
     corrupted = mutate(stream[:50], flip) + stream[50:]  # damage inside the first 10 nodes
     decoder = p.NodeDecoder()
-    out = feed_in_chunks(decoder.feed, prefix + corrupted, sizes)
+    out = feed_in_chunks(decoder.feed, prefix + corrupted, sizes) + decoder.flush()
     tail = [(m.start, m.quality, round(m.angle_deg * 64), round(m.distance_mm * 4)) for m in out[-10:]]
     assert tail == nodes[-10:]
 

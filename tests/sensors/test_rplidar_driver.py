@@ -75,7 +75,8 @@ def test_stale_nodes_from_a_killed_session_are_flushed(fakes: list[Any], wall_co
     fake = start(fakes)
     killed = SerialLink(fake.port)  # a script that started a scan and died without STOP
     killed.write(p.motor_pwm_request(660) + p.encode_request(p.CMD_SCAN))
-    wait_for(lambda: fake.scanning and fake.pending_output() == 0 and len(fake.revolutions) >= 1)
+    # nodes wait in the pty for a host that never reads them (how many fit depends on the kernel's buffer)
+    wait_for(lambda: fake.scanning and len(fake.revolutions) >= 1)
     killed.close()
     dev = lidar(wall_context, fake.port)
     try:

@@ -87,6 +87,8 @@ def test_node_decoder_skips_bytes_that_fail_the_check_bits() -> None:
     good = p.encode_node(True, 15, 0, 4000) + p.encode_node(False, 20, 640, 800)
     decoder = p.NodeDecoder()
     out = decoder.feed(b"\x00\x03" + good[:3]) + decoder.feed(good[3:])
+    assert [(m.angle_deg, m.distance_mm) for m in out] == [(0.0, 1000.0)]  # the last waits for its successor
+    out += decoder.flush()
     assert [(m.angle_deg, m.distance_mm) for m in out] == [(0.0, 1000.0), (10.0, 200.0)]
     assert decoder.dropped_bytes == 2
     with pytest.raises(ProtocolError, match="S and !S"):

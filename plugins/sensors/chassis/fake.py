@@ -4,15 +4,20 @@ It tracks SET_SPEED targets with an acceleration limit, integrates both tracks i
 counts, streams STATUS frames at the SET_STREAM rate, answers GET_INFO, NACKs what it does not
 understand, and runs the board's watchdog: when no SET_SPEED arrives within the watchdog time
 the targets drop to zero and STATUS carries FLAG_WATCHDOG until the next SET_SPEED.
-Faults (:class:`~trenchbot.plugins.sensors.pty_fake.Faults`) and ``estop`` / ``motor_fault`` flags
-are injectable; every decoded host frame is kept in :attr:`FakeChassis.frames`.
+Faults (the rates of :class:`~trenchbot.plugins.sensors.pty_fake.Faults`, the ``faults`` schedule:
+a ``freeze`` repeats the last STATUS frame, its old board time and counts included) and ``estop`` /
+``motor_fault`` flags are injectable; every decoded host frame is kept in :attr:`FakeChassis.frames`.
 """
 
 from __future__ import annotations
 
 import struct
+import time
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
+from trenchbot.core.faults import FAULTS_DESCRIPTION, Faults, FaultSpec
 from trenchbot.plugins.sensors.chassis import protocol as p
 from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
 
@@ -31,8 +36,10 @@ class FakeChassis(PtyFake):
         accel_mm_s2: float = 2000.0,
         watchdog_ms: int = 500,
         status_hz: int = 50,
+        faults: Iterable[FaultSpec | Mapping[str, Any]] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        super().__init__(link=link, seed=seed, tick_s=0.002)
+        super().__init__(link=link, seed=seed, tick_s=0.002, faults=faults, clock=clock)
         self.ticks_per_m = ticks_per_m
         self.track_width_m = track_width_m
         self.max_speed = max_speed_mm_s
@@ -165,11 +172,13 @@ def _plugin() -> type:
         class Config(SerialChassis.Config):
             port: str = Field("", description="ignored: set to the fake's pty at configure")
             board_ticks_per_m: int = Field(4000, gt=0, description="the fake board's encoder resolution")
+            faults: Faults = Field(default_factory=list, description=FAULTS_DESCRIPTION)
 
         config: Config
 
         def start_fake(self) -> FakeChassis:
-            return FakeChassis(ticks_per_m=self.config.board_ticks_per_m,
+            seed = int(self.context.rng(f"{self.instance_id}:fake").integers(0, 2**31))
+            return FakeChassis(ticks_per_m=self.config.board_ticks_per_m, seed=seed, faults=self.config.faults,
                                track_width_m=self.context.robot.track_width).start()
 
     return ChassisFakePty

@@ -4,17 +4,20 @@ It answers 0x03 / 0x04 / 0x06 for its own slave address, with Modbus exceptions 
 functions (0x01), addresses (0x02) and values (0x03), ignores other addresses and frames with a
 bad CRC (as a slave must), and drops a partial frame after a silence (the t3.5 rule). Readings
 come from ``environment(t) -> EnvReading`` (default: clean air in a damp trench) plus noise, and
-are refreshed every ``update_s``. Faults: the base class's byte/frame faults on responses,
-``status_bits`` (sensor faults, warm-up) and ``warmup_s``.
+are refreshed every ``update_s``. Faults: the base class's byte/frame faults on responses and its
+``faults`` schedule (a ``freeze`` answers every request with the last response sent before it, old
+sequence number included), ``status_bits`` (sensor faults, warm-up) and ``warmup_s``.
 """
 
 from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
+from trenchbot.core.faults import FAULTS_DESCRIPTION, Faults, FaultSpec
 from trenchbot.plugins.sensors.envboard import modbus_rtu as m
 from trenchbot.plugins.sensors.envboard import registers as reg
 from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
@@ -39,8 +42,10 @@ class FakeEnvBoard(PtyFake):
         update_s: float = 0.2,
         warmup_s: float = 0.0,
         noise: float = 0.01,
+        faults: Iterable[FaultSpec | Mapping[str, Any]] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        super().__init__(link=link, seed=seed, tick_s=0.002)
+        super().__init__(link=link, seed=seed, tick_s=0.002, faults=faults, clock=clock)
         self.slave = slave
         self.environment = environment
         self.update_s = update_s
@@ -137,12 +142,13 @@ def _plugin() -> type:
 
         class Config(EnvModbusDevice.Config):
             port: str = Field("", description="ignored: set to the fake's pty at configure")
+            faults: Faults = Field(default_factory=list, description=FAULTS_DESCRIPTION)
 
         config: Config
 
         def start_fake(self) -> FakeEnvBoard:
             seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
-            return FakeEnvBoard(seed=seed, slave=self.config.slave).start()
+            return FakeEnvBoard(seed=seed, slave=self.config.slave, faults=self.config.faults).start()
 
     return EnvFakePty
 

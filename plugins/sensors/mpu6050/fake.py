@@ -10,7 +10,11 @@ Time comes from ``clock`` (``time.monotonic`` by default; tests may pass their o
 is a callable ``t -> (accel_g xyz, gyro_dps xyz)``; the default is a level robot at rest with a
 constant gyro bias. Faults: ``nack_rate`` (OSError 121 per transaction, as a bus glitch),
 ``unplugged`` (every call fails with ENXIO), ``corrupt_rate`` (random bytes in block reads),
-``who_am_i`` (e.g. a clone's 0x70).
+``who_am_i`` (e.g. a clone's 0x70), and the ``faults`` schedule (:mod:`trenchbot.core.faults`,
+seconds since the bus was made, seeded from ``seed``): ``silence`` NACKs every transaction (OSError
+121: no byte comes back), ``disconnect`` fails every one with ENXIO (the chip keeps power and its
+registers, so reads work again after it), ``garbage`` replaces each byte read at the spec's
+``rate``, and ``freeze`` makes the chip repeat its last sample in the data registers and the FIFO.
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ import errno
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 import numpy as np
+from trenchbot.core.faults import FAULTS_DESCRIPTION, Faults, FaultSchedule, FaultSpec
 from trenchbot.plugins.sensors.mpu6050 import registers as r
 
 Motion = Callable[[float], tuple[tuple[float, float, float], tuple[float, float, float]]]
@@ -47,6 +53,7 @@ class FakeMpu6050Bus:
         temperature_c: float = 25.0,
         seed: int = 0,
         clock: Callable[[], float] = time.monotonic,
+        faults: Iterable[FaultSpec | Mapping[str, Any]] | None = None,
     ) -> None:
         self.address = address
         self.who_am_i = who_am_i
@@ -62,7 +69,14 @@ class FakeMpu6050Bus:
         self.transactions = 0
         self.writes: list[tuple[int, int]] = []
         self._lock = threading.Lock()
+        self.schedule = FaultSchedule(faults, rng=np.random.default_rng((seed, 0xFA17)), where="faults")
+        self._t0 = clock()
+        self._last_sample: r.RawSample | None = None
         self.power_on()
+
+    def fault_now(self) -> FaultSpec | None:
+        """The scheduled fault active now (seconds since the bus was made), or None."""
+        return self.schedule.active(self.clock() - self._t0) if self.schedule else None
 
     # ------------------------------------------------------------------ chip state
 
@@ -118,8 +132,11 @@ class FakeMpu6050Bus:
         start = now - (count - 1) / rate
         sample = None
         skip = max(0, count - 90)  # 90 samples (1080 bytes) already overflow the FIFO
+        frozen = self._last_sample is not None and (spec := self.fault_now()) is not None and spec.kind == "freeze"
         for k in range(skip, count):
-            sample = self._sample(start + k / rate)
+            sample = self._last_sample if frozen else self._sample(start + k / rate)
+            assert sample is not None
+            self._last_sample = sample
             if fifo_on:
                 self.fifo += r.encode_fifo_sample(sample)
         if fifo_on and skip:
@@ -144,7 +161,19 @@ class FakeMpu6050Bus:
             raise OSError(errno.EREMOTEIO, "Remote I/O error")
         if self.nack_rate > 0 and self.rng.random() < self.nack_rate:
             raise OSError(errno.EREMOTEIO, "Remote I/O error")
+        spec = self.fault_now()
+        if spec is not None and spec.kind == "disconnect":
+            raise OSError(errno.ENXIO, "No such device or address")
+        if spec is not None and spec.kind == "silence":
+            raise OSError(errno.EREMOTEIO, "Remote I/O error")
         self._advance()
+
+    def _garbage(self, values: list[int]) -> list[int]:
+        """What a read returns during a ``garbage`` fault: each byte replaced at the spec's rate."""
+        spec = self.fault_now()
+        if spec is None or spec.kind != "garbage" or not values:
+            return values
+        return list(self.schedule.corrupt_bytes(bytes(values), spec.rate))
 
     def _read_reg(self, reg: int) -> int:
         reg &= 0x7F
@@ -180,7 +209,7 @@ class FakeMpu6050Bus:
     def read_byte_data(self, i2c_addr: int, register: int, force: bool | None = None) -> int:
         with self._lock:
             self._transaction(i2c_addr)
-            return self._read_reg(register)
+            return self._garbage([self._read_reg(register)])[0]
 
     def write_byte_data(self, i2c_addr: int, register: int, value: int, force: bool | None = None) -> None:
         with self._lock:
@@ -200,7 +229,7 @@ class FakeMpu6050Bus:
                 for k in range(len(out)):
                     if self.rng.random() < self.corrupt_rate:
                         out[k] = int(self.rng.integers(0, 256))
-            return out
+            return self._garbage(out)
 
     def write_i2c_block_data(self, i2c_addr: int, register: int, data: list[int], force: bool | None = None) -> None:
         with self._lock:
@@ -230,12 +259,14 @@ def _fake_device_class() -> type:
         class Config(Mpu6050Device.Config):
             reported_who_am_i: int = Field(r.WHO_AM_I_GENUINE, description="what the fake chip answers")
             calibration_samples: int = Field(20, ge=0)
+            faults: Faults = Field(default_factory=list, description=FAULTS_DESCRIPTION)
 
         config: Config
 
         def open_bus(self) -> FakeMpu6050Bus:
             seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
-            self.fake_bus = FakeMpu6050Bus(self.config.address, who_am_i=self.config.reported_who_am_i, seed=seed)
+            self.fake_bus = FakeMpu6050Bus(self.config.address, who_am_i=self.config.reported_who_am_i, seed=seed,
+                                           faults=self.config.faults)
             return self.fake_bus
 
         @property

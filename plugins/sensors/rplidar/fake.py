@@ -8,18 +8,27 @@ requests other than STOP / RESET while it scans, streams nothing while the motor
 (PWM 0), and paces its output at the configured sample rate (times ``speedup``).
 
 Everything it sends is recorded per revolution in :attr:`FakeRplidar.revolutions`, so a test can
-compare what a driver or ``trenchbot probe lidar`` decoded with exactly what was sent. Faults come
-from :class:`~trenchbot.plugins.sensors.pty_fake.Faults`.
+compare what a driver or ``trenchbot probe lidar`` decoded with exactly what was sent
+(:func:`scan_coverage`); nodes that a fault keeps from the host (silence, freeze, disconnect) are
+not recorded. Faults: the rates of :class:`~trenchbot.plugins.sensors.pty_fake.Faults` (``stray_rate``
+inserts random bytes, the line noise that fakes start flags in standard scans) and the ``faults``
+schedule; a ``freeze`` repeats the last revolution's nodes or capsules.
 """
 
 from __future__ import annotations
 
+import json
 import struct
-from collections.abc import Callable
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from trenchbot.core.errors import ConfigError
+from trenchbot.core.faults import FAULTS_DESCRIPTION, Faults, FaultSpec
 from trenchbot.plugins.sensors.pty_fake import DriverWithOwnFake, PtyFake
 from trenchbot.plugins.sensors.rplidar import protocol as p
 from trenchbot.plugins.sensors.rplidar.revolution import Revolution
@@ -87,8 +96,13 @@ class FakeRplidar(PtyFake):
         reset_clears_error: bool = True,
         pwm_supported: bool = True,
         motor_required: bool = True,
+        faults: Iterable[FaultSpec | Mapping[str, Any]] | None = None,
+        stray_rate: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        super().__init__(link=link, seed=seed, tick_s=0.002)
+        super().__init__(link=link, seed=seed, tick_s=0.002, faults=faults, clock=clock)
+        self.set_freeze_frames(max(samples_per_rev, capsules_per_rev))
+        self.faults.stray_rate = stray_rate
         self.scene = scene or corridor_scene()
         self.rev_hz = rev_hz
         self.samples_per_rev = samples_per_rev
@@ -131,6 +145,38 @@ class FakeRplidar(PtyFake):
         """Revolutions whose every point has been sent (a revolution closes when the next one begins)."""
         with self._lock:
             return list(self.revolutions)
+
+    def sent_revolutions(self) -> list[SentRevolution]:
+        """Every revolution sent so far, the one being sent included (its points so far)."""
+        with self._lock:
+            return list(self.revolutions) + ([self._pending_rev] if getattr(self, "_pending_rev", None) else [])
+
+    def scan_bytes(self, count: int, mode: str = "standard") -> bytes:
+        """The next ``count`` nodes (``standard``) or capsules (``express``) of a scan, without a pty or pacing.
+
+        They go through the fault injector (the ``faults`` schedule at ``clock``'s time) and are
+        recorded in :attr:`revolutions` exactly as when streaming; for tests and measurements that
+        feed a decoder directly.
+        """
+        if mode not in ("standard", "express"):
+            raise ValueError(f"mode must be 'standard' or 'express', got {mode!r}")
+        with self._lock:
+            if not hasattr(self, "_decoder"):
+                self.on_plug()
+            if self.mode != mode:
+                self._begin_scan(mode)
+            out = bytearray()
+            for _ in range(count):
+                self._apply_schedule()
+                start = len(self._out)
+                if mode == "standard":
+                    self._send_node()
+                else:
+                    self._send_capsule()
+                self._sent += 1
+                out += self._out[start:]
+                del self._out[start:]
+        return bytes(out)
 
     # ------------------------------------------------------------------ requests
 
@@ -237,7 +283,7 @@ class FakeRplidar(PtyFake):
         quality = int(self.rng.integers(10, 48)) if dist_q2 else 0
         self.emit_frame(p.encode_node(i == 0, quality, angle_q6, dist_q2))
         rev = self._pending_rev
-        if rev is not None:
+        if rev is not None and self.sending:
             rev.angles_deg.append(angle_q6 / 64.0)
             rev.distances_mm.append(dist_q2 / 4.0)
             rev.qualities.append(quality)
@@ -269,7 +315,7 @@ class FakeRplidar(PtyFake):
                 self.revolutions.append(self._pending_rev)
             self._pending_rev = SentRevolution()
         rev = self._pending_rev
-        if rev is not None:
+        if rev is not None and self.sending:
             for m in points:
                 rev.angles_deg.append(m.angle_deg)
                 rev.distances_mm.append(m.distance_mm)
@@ -284,7 +330,85 @@ def ideal_points(rev: SentRevolution) -> tuple[np.ndarray, np.ndarray]:
     return a[keep], d[keep] / 1000.0
 
 
-__all__ = ["BOOT_TEXT", "FakeRplidar", "SentRevolution", "corridor_scene", "ideal_points"]
+@dataclass(frozen=True, slots=True)
+class ScanCoverage:
+    """How one decoded scan compares with what the fake sent (valid points only, matched exactly)."""
+
+    points: int
+    #: the largest share of one sent revolution's valid points that the scan holds
+    best_fraction: float
+    #: index (in the sent list) of that revolution, -1 when the scan matches none
+    best_revolution: int
+    #: points of the scan that match no point of any sent revolution
+    never_sent: int
+
+    @property
+    def never_sent_fraction(self) -> float:
+        return self.never_sent / self.points if self.points else 0.0
+
+
+def _point_keys(angles_deg: Sequence[float], ranges_m: Sequence[float]) -> list[tuple[int, int]]:
+    """Protocol units (q6 degrees, q2 millimetres), in which sent and decoded points compare exactly."""
+    return [(round(a * 64.0), round(r * 4000.0)) for a, r in zip(angles_deg, ranges_m, strict=True)]
+
+
+def scan_coverage(scans: Iterable[Mapping[str, Sequence[float]]], sent: Sequence[SentRevolution]) -> list[ScanCoverage]:
+    """Compare decoded scans (``{"angles_deg", "ranges_m"}``, as ``probe lidar --scans`` prints them)
+    with the revolutions the fake sent: per scan, the best share of one revolution it holds and how
+    many of its points were never sent."""
+    owners: dict[tuple[int, int], list[int]] = {}
+    sizes: list[int] = []
+    for k, rev in enumerate(sent):
+        angles, ranges = ideal_points(rev)
+        keys = set(_point_keys(list(angles), list(ranges)))
+        sizes.append(len(keys))
+        for key in keys:
+            owners.setdefault(key, []).append(k)
+    out: list[ScanCoverage] = []
+    for scan in scans:
+        keys = _point_keys(scan["angles_deg"], scan["ranges_m"])
+        hits = Counter(k for key in set(keys) for k in owners.get(key, ()))
+        never = sum(1 for key in keys if key not in owners)
+        if hits:
+            best, count = max(hits.items(), key=lambda kv: (kv[1] / max(sizes[kv[0]], 1), -kv[0]))
+            fraction = count / max(sizes[best], 1)
+        else:
+            best, fraction = -1, 0.0
+        out.append(ScanCoverage(len(keys), fraction, best, never))
+    return out
+
+
+def read_sent_record(path: str | Path) -> list[SentRevolution]:
+    """Revolutions from a ``probe fake lidar --record`` file (one JSON object per line; a last line
+    without its newline is one still being written, and is left out)."""
+    out: list[SentRevolution] = []
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read the sent-revolution record: {exc.strerror}", source=str(path)) from None
+    lines = text.split("\n")[:-1]
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+            out.append(SentRevolution([float(a) for a in obj["angles_deg"]], [float(d) for d in obj["distances_mm"]],
+                                      [int(q) for q in obj["qualities"]]))
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"not a sent-revolution record: {exc}", source=f"{path}:{number}") from None
+    return out
+
+
+def write_sent_record(path: str | Path, revolutions: Iterable[SentRevolution], *, append: bool = False) -> None:
+    """Write (or append) revolutions as ``read_sent_record`` reads them."""
+    with Path(path).open("a" if append else "w") as fh:
+        for rev in revolutions:
+            fh.write(json.dumps({"angles_deg": rev.angles_deg, "distances_mm": rev.distances_mm,
+                                 "qualities": rev.qualities}) + "\n")
+
+
+__all__ = ["BOOT_TEXT", "FakeRplidar", "ScanCoverage", "SentRevolution", "corridor_scene", "ideal_points",
+           "read_sent_record", "scan_coverage", "write_sent_record"]
 
 
 def _plugin() -> type:
@@ -302,12 +426,16 @@ def _plugin() -> type:
             reset_settle_s: float = Field(0.05, ge=0)
             speedup: float = Field(1.0, gt=0, description="the fake streams this many times faster than 10 Hz")
             corridor_width: float = Field(1.0, gt=0, description="the fake's straight corridor, m")
+            faults: Faults = Field(default_factory=list, description=FAULTS_DESCRIPTION)
+            stray_rate: float = Field(0.0, ge=0, le=1, description="the fake inserts a random byte before a byte "
+                                      "with this probability (line noise)")
 
         config: Config
 
         def start_fake(self) -> FakeRplidar:
             seed = int(self.context.rng(self.instance_id).integers(0, 2**31))
-            return FakeRplidar(seed=seed, speedup=self.config.speedup,
+            return FakeRplidar(seed=seed, speedup=self.config.speedup, faults=self.config.faults,
+                               stray_rate=self.config.stray_rate,
                                scene=corridor_scene(self.config.corridor_width)).start()
 
     return RplidarFakePty

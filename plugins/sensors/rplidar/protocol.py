@@ -300,13 +300,86 @@ def decode_node(data: bytes) -> Measurement:
     return Measurement(bool(b0 & 1), b0 >> 2, angle_q6 / 64.0, dist_q2 / 4.0)
 
 
-class NodeDecoder:
-    """Stream of standard scan nodes -> measurements; resynchronises like ``handler_normalnode.cpp``."""
+#: the largest clockwise step between two consecutive standard nodes that is taken as real (degrees)
+DEFAULT_MAX_STEP_DEG = 10.0
+#: after this many bytes dropped in a row, the last node's angle no longer constrains the next one
+DEFAULT_FORGET_AFTER_BYTES = 40
+FULL_TURN_Q6 = 360 * 64
 
-    def __init__(self) -> None:
+
+class NodeDecoder:
+    """Stream of standard scan nodes -> measurements, resynchronising on every implausible node.
+
+    The SDK's rules (``_waitScanData``): byte 0 must have S != !S and byte 1 the check bit, else the
+    decoder drops a byte and looks again. Those are two bits per node, so a stray or corrupted byte
+    passes them one time in four and a misaligned stream can run on for many nodes, faking start
+    flags. On top of them a node is taken only when it is plausible:
+
+    - the node after it (5 bytes on) also passes the check bits, so the node ended on a node
+      boundary (a stray byte inside a node shifts the next one off it);
+    - angles are below 360 degrees, and each node lies clockwise of the one before it by more than
+      0 and at most ``max_step_deg``; this holds for the node that follows it and, while fewer than
+      ``forget_after_bytes`` bytes have been dropped since the last node taken, for that node too;
+    - a start flag only where the angle wraps (a small angle after a large one, or a small angle
+      when there is no recent node): a start flag anywhere else is a corrupted node.
+
+    A node that fails is treated like one that fails the check bits: one byte is dropped and the
+    decoder looks again (``rejected`` counts these nodes, ``false_starts`` those with a start flag).
+    Each node is returned once the 5 bytes after it have arrived; :meth:`flush` returns the last
+    one at the end of a stream.
+    """
+
+    def __init__(
+        self,
+        *,
+        max_step_deg: float = DEFAULT_MAX_STEP_DEG,
+        forget_after_bytes: int = DEFAULT_FORGET_AFTER_BYTES,
+    ) -> None:
+        if not 0 < max_step_deg < 180:
+            raise ValueError(f"max_step_deg must be in (0, 180), got {max_step_deg}")
+        if forget_after_bytes < 0:
+            raise ValueError(f"forget_after_bytes must be >= 0, got {forget_after_bytes}")
+        self.max_step_q6 = round(max_step_deg * 64)
+        self.forget_after_bytes = forget_after_bytes
         self._buf = bytearray()
+        self._prev_q6 = -1  # angle of the last node taken, -1 when none
+        self._since = 0  # bytes dropped since that node
         self.dropped_bytes = 0
         self.nodes = 0
+        self.rejected = 0
+        self.false_starts = 0
+
+    def reset(self) -> None:
+        """Forget buffered bytes and the last node (a new scan)."""
+        self._buf.clear()
+        self._prev_q6 = -1
+        self._since = 0
+
+    def _follows(self, b0: int, angle_q6: int) -> bool:
+        """Whether a node (sync byte ``b0``, ``angle_q6``) may follow the last node taken."""
+        prev = self._prev_q6
+        if prev < 0 or self._since > self.forget_after_bytes:
+            return not b0 & 1 or angle_q6 < self.max_step_q6
+        return 0 < (angle_q6 - prev) % FULL_TURN_Q6 <= self.max_step_q6 and (not b0 & 1 or angle_q6 < prev)
+
+    def _next_fits(self, buf: bytearray, j: int, angle_q6: int) -> bool:
+        """Whether the bytes at ``j`` are a node that may come right after one at ``angle_q6``."""
+        c0, c1 = buf[j], buf[j + 1]
+        if not (((c0 >> 1) ^ c0) & 1 and c1 & 1):
+            return False
+        after = (buf[j + 2] << 7) | (c1 >> 1)
+        return (after < FULL_TURN_Q6 and 0 < (after - angle_q6) % FULL_TURN_Q6 <= self.max_step_q6
+                and (not c0 & 1 or after < angle_q6))
+
+    def _damaged_next(self, buf: bytearray, i: int, angle_q6: int) -> bool:
+        """For a node at ``i`` that follows the last one byte for byte but whose next node does not fit:
+        True when the node is intact and a stray byte went into the node after it.
+
+        A stray byte inside this node would put the next node, intact, one byte on (``i + 6``); a
+        stray byte in the next node's first three bytes leaves no node there, and the node after
+        that starts at ``i + 11``.
+        """
+        return not self._next_fits(buf, i + NODE_SIZE + 1, angle_q6) and self._next_fits(buf, i + 2 * NODE_SIZE + 1, angle_q6)
 
     def feed(self, data: bytes) -> list[Measurement]:
         buf = self._buf
@@ -314,18 +387,71 @@ class NodeDecoder:
         out: list[Measurement] = []
         i = 0
         n = len(buf)
-        while n - i >= NODE_SIZE:
+        dropped = 0
+        max_step = self.max_step_q6
+        while n - i >= 2 * NODE_SIZE:
             b0 = buf[i]
-            if not ((b0 >> 1) ^ b0) & 1 or not buf[i + 1] & 1:
-                i += 1
-                self.dropped_bytes += 1
-                continue
             b1 = buf[i + 1]
-            out.append(
-                Measurement(bool(b0 & 1), b0 >> 2, ((buf[i + 2] << 7) | (b1 >> 1)) / 64.0, (buf[i + 3] | (buf[i + 4] << 8)) / 4.0)
-            )
+            ok = bool(((b0 >> 1) ^ b0) & 1 and b1 & 1)
+            if ok:
+                angle = (buf[i + 2] << 7) | (b1 >> 1)
+                prev = self._prev_q6
+                if angle >= FULL_TURN_Q6:
+                    ok = False
+                elif prev >= 0 and self._since <= self.forget_after_bytes:  # _follows, inlined
+                    ok = 0 < (angle - prev) % FULL_TURN_Q6 <= max_step and (not b0 & 1 or angle < prev)
+                else:
+                    ok = not b0 & 1 or angle < max_step
+                c0 = buf[i + 5]
+                c1 = buf[i + 6]
+                after = (buf[i + 7] << 7) | (c1 >> 1)
+                if ok and not (  # _next_fits, inlined
+                    ((c0 >> 1) ^ c0) & 1 and c1 & 1 and after < FULL_TURN_Q6
+                    and 0 < (after - angle) % FULL_TURN_Q6 <= max_step and (not c0 & 1 or after < angle)
+                ):
+                    if self._since == 0 and self._prev_q6 >= 0:
+                        # it follows the last node byte for byte: the node after it may be the damaged one
+                        if n - i < 3 * NODE_SIZE + 1:
+                            break  # wait for the bytes that tell
+                        ok = self._damaged_next(buf, i, angle)
+                    else:
+                        ok = False
+                if not ok:
+                    self.rejected += 1
+                    if b0 & 1:
+                        self.false_starts += 1
+            if not ok:
+                i += 1
+                dropped += 1
+                self._since += 1
+                continue
+            out.append(Measurement(bool(b0 & 1), b0 >> 2, angle / 64.0, (buf[i + 3] | (buf[i + 4] << 8)) / 4.0))
+            self._prev_q6 = angle
+            self._since = 0
             i += NODE_SIZE
         del buf[:i]
+        self.dropped_bytes += dropped
+        self.nodes += len(out)
+        return out
+
+    def flush(self) -> list[Measurement]:
+        """At the end of a stream: the last buffered node if it passes the check bits and follows the
+        last node taken (nothing comes after it to confirm it), then an empty buffer."""
+        buf = self._buf
+        out: list[Measurement] = []
+        while len(buf) >= NODE_SIZE:
+            b0, b1 = buf[0], buf[1]
+            angle = (buf[2] << 7) | (b1 >> 1)
+            if ((b0 >> 1) ^ b0) & 1 and b1 & 1 and angle < FULL_TURN_Q6 and self._follows(b0, angle):
+                out.append(Measurement(bool(b0 & 1), b0 >> 2, angle / 64.0, (buf[3] | (buf[4] << 8)) / 4.0))
+                self._prev_q6, self._since = angle, 0
+                del buf[:NODE_SIZE]
+            else:
+                self.dropped_bytes += 1
+                self._since += 1
+                del buf[:1]
+        self.dropped_bytes += len(buf)
+        buf.clear()
         self.nodes += len(out)
         return out
 
@@ -398,6 +524,25 @@ class CapsuleDecoder:
         self.dropped_bytes = 0
         self.bad_checksums = 0
         self.capsules = 0
+
+    def _next_fits(self, buf: bytearray, j: int, angle_q6: int) -> bool:
+        """Whether the bytes at ``j`` are a node that may come right after one at ``angle_q6``."""
+        c0, c1 = buf[j], buf[j + 1]
+        if not (((c0 >> 1) ^ c0) & 1 and c1 & 1):
+            return False
+        after = (buf[j + 2] << 7) | (c1 >> 1)
+        return (after < FULL_TURN_Q6 and 0 < (after - angle_q6) % FULL_TURN_Q6 <= self.max_step_q6
+                and (not c0 & 1 or after < angle_q6))
+
+    def _damaged_next(self, buf: bytearray, i: int, angle_q6: int) -> bool:
+        """For a node at ``i`` that follows the last one byte for byte but whose next node does not fit:
+        True when the node is intact and a stray byte went into the node after it.
+
+        A stray byte inside this node would put the next node, intact, one byte on (``i + 6``); a
+        stray byte in the next node's first three bytes leaves no node there, and the node after
+        that starts at ``i + 11``.
+        """
+        return not self._next_fits(buf, i + NODE_SIZE + 1, angle_q6) and self._next_fits(buf, i + 2 * NODE_SIZE + 1, angle_q6)
 
     def feed(self, data: bytes) -> list[Measurement]:
         buf = self._buf

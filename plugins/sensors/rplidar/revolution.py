@@ -49,9 +49,11 @@ class Revolution:
 class RevolutionAssembler:
     """Groups measurements into revolutions.
 
-    ``split="start"`` (standard scans) begins a revolution at each node with the S flag and drops
-    nodes before the first one. ``split="wrap"`` (express scans, whose S flag appears only once)
-    begins one where the angle wraps past 360 degrees, and also at an S flag.
+    ``split="start"`` (standard scans) begins a revolution at each node with the S flag and where
+    the angle wraps past 360 degrees (a start node lost to corruption must not merge two turns),
+    and drops nodes before the first of them. ``split="wrap"`` (express scans, whose S flag appears
+    only once) begins one where the angle wraps, once an S flag has been seen, and at an S flag.
+    A wrap is an angle more than 180 degrees below the one before it.
     """
 
     def __init__(self, split: str = "start", *, min_points: int = 1) -> None:
@@ -72,8 +74,11 @@ class RevolutionAssembler:
 
     def feed(self, measurements: Iterable[Measurement], stamp: float) -> list[Revolution]:
         done: list[Revolution] = []
+        by_start = self.split == "start"
         for m in measurements:
-            new = m.start or (self.split == "wrap" and self._started and m.angle_deg < self._prev_angle - 180.0)
+            wrapped = self._prev_angle >= 0 and m.angle_deg < self._prev_angle - 180.0
+            new = m.start or (wrapped and (by_start or self._started))
+            self._prev_angle = m.angle_deg
             if new:
                 if self._started and len(self._cur) >= self.min_points:
                     done.append(self._finish())
@@ -83,7 +88,6 @@ class RevolutionAssembler:
             if self._started:
                 self._cur.append(m)
                 self._last = stamp
-                self._prev_angle = m.angle_deg
         return done
 
     def _finish(self) -> Revolution:

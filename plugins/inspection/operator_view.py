@@ -18,7 +18,7 @@ process, no browser opened); ``bind`` another address (with a warning: no authen
 serve the network; ``serve: false`` for a file only, ``sink: memory`` in tests.
 
 Size budget (the default): chunks batched over ``batch_s``, images at most ``image_rate_hz`` per camera, depth and IR at
-1/``image_scale`` of the resolution (depth in mm as uint16, IR and HD as JPEG of ``jpeg_quality``),
+1/``image_scale`` of the resolution (depth in mm as uint16, IR and HD as JPEG of ``jpeg_quality`` from 64 x 64 pixels),
 the map only when its occupied cells changed (checked every ``map_every_s``). ``full_rate: true``
 records every image at full resolution, lossless (depth float32 metres), and the map every
 ``map_every_s``. The recording is flushed every ``flush_every_s`` of wall time, so a killed run
@@ -48,6 +48,7 @@ from trenchbot.plugins.inspection.record import RECORD_DIR
 from trenchbot.plugins.observers.rerun_serving import Flusher, LiveServer, normalise_bind, serve
 
 LEVEL_RGB = {"notice": (212, 160, 23), "warning": (224, 112, 0), "danger": (200, 0, 0)}
+JPEG_MIN_PIXELS = 64 * 64  # smaller images stay raw: a JPEG's headers outweigh them
 GAS_PLOTS = {"o2": "O2 (%vol)", "ch4": "CH4 (%LEL)", "co": "CO (ppm)", "h2s": "H2S (ppm)"}
 
 
@@ -145,6 +146,8 @@ class OperatorView(Observer):
         self._state = "idle"
         self._chainage: float | None = None
         self.logged = 0
+        self.images_logged = 0
+        self.maps_logged = 0
 
     # ------------------------------------------------------------------ start / stop
 
@@ -339,6 +342,7 @@ class OperatorView(Observer):
                 return
             self._map_key = key
         pts = grid.cell_centres(rows, cols)
+        self.maps_logged += 1
         self.rec.log("map/occupied", self.rr.Points2D(_flip(pts), radii=grid.resolution / 2, colors=(40, 40, 40)))
 
     def _log_status(self, *, force: bool = False, final: str = "") -> None:
@@ -400,9 +404,11 @@ class OperatorView(Observer):
                 rgb = colourise(thermal_celsius(message)) if kind == "ir" else colour_rgb(message)
                 rgb = np.ascontiguousarray(rgb[::n, ::n])
                 image = rr.Image(rgb)
-                rec.log(f"camera/{'ir' if kind == 'ir' else 'hd'}",
-                        image if full else image.compress(jpeg_quality=self.config.jpeg_quality))
+                if not full and rgb.shape[0] * rgb.shape[1] >= JPEG_MIN_PIXELS:
+                    image = image.compress(jpeg_quality=self.config.jpeg_quality)
+                rec.log(f"camera/{'ir' if kind == 'ir' else 'hd'}", image)
             self.logged += 1
+            self.images_logged += 1
             self.flusher.maybe(rec)
 
 

@@ -82,6 +82,16 @@ def _port_open(host: str, port: int) -> bool:
         return s.connect_ex((target, port)) == 0
 
 
+def _port_free(host: str, port: int) -> bool:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
 class WebViewer:
     """The rerun web viewer as a child process, listening on ``bind:port`` and showing ``url``."""
 
@@ -145,6 +155,8 @@ def serve(rr: Any, *, who: str, bind: str, grpc_port: int, web_port: int | None,
     """
     if not is_loopback(bind):
         log.warning(NO_AUTH_WARNING, who, bind, grpc_port if web_port is None else f"{grpc_port} and {web_port}")
+    if not _port_free(bind, grpc_port):  # the sink would start and fail in the background, silently
+        raise RuntimeError(f"port {grpc_port} on {bind} is in use")
     sink = rr.GrpcServerSink(bind_ip=bind, port=grpc_port, server_memory_limit=memory_limit)
     url = str(sink.uri)
     web = None

@@ -94,3 +94,16 @@ def test_a_bind_that_is_not_an_address_is_a_config_error() -> None:
     profile["observers"]["view"] = {"type": "operator-view", "params": {"bind": "every-interface"}}
     with pytest.raises(ConfigError, match=r"bind.*every-interface.*not an IP address"):
         Runtime(validate_profile(profile, registry=registry), registry=registry).run()
+
+
+def test_a_busy_port_is_a_warning_and_the_run_records(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with caplog.at_level(logging.WARNING):
+            runtime, _ = served_run(tmp_path, {"grpc_port": port, "web_viewer": False})
+    assert runtime.summary.status == "completed"
+    assert runtime.summary.as_dict()["operator_view"]["url"] is None
+    assert any(f"port {port} on 127.0.0.1 is in use" in r.getMessage() for r in caplog.records)
+    assert (tmp_path / "inspection" / "operator.rrd").stat().st_size > 10_000

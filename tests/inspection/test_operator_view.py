@@ -7,8 +7,10 @@ import socket
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from inspection_support import inspection_profile, registry_with_fakes
+from trenchbot.core.messages import OccupancyGrid, Pose2D
 from trenchbot.core.profile import validate_profile
 from trenchbot.core.runtime import Runtime
 
@@ -89,3 +91,57 @@ def test_live_serving_on_localhost_beside_the_file(tmp_path: Path) -> None:
     view = runtime.instances["view"]
     assert view.url is not None and view.url.startswith(f"rerun+http://127.0.0.1:{grpc}")
     assert (tmp_path / "inspection" / "operator.rrd").stat().st_size > 10_000
+
+
+class FakeRec:
+    def __init__(self) -> None:
+        self.logged: list[tuple[str, object]] = []
+
+    def log(self, path: str, item: object, **_kw: object) -> None:
+        self.logged.append((path, item))
+
+
+class FakeSlam:
+    def __init__(self, grid: OccupancyGrid) -> None:
+        self.grid = grid
+
+    def map(self) -> OccupancyGrid:
+        return self.grid
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_the_size_budget_and_full_rate(tmp_path: Path, seed: int) -> None:
+    """The default decimates images (rate, resolution, JPEG) and logs the map only when it changed."""
+    runs = {}
+    for full in (False, True):
+        registry = registry_with_fakes()
+        profile = inspection_profile(ENV, MISSION, duration=50.0, seed=seed)
+        profile["observers"]["view"] = {"type": "operator-view",
+                                        "params": {"serve": False, "full_rate": full, "map_every_s": 1.0}}
+        out = tmp_path / f"full-{full}"
+        runtime = Runtime(validate_profile(profile, registry=registry), registry=registry, output_dir=out)
+        assert runtime.run().status == "completed"
+        runs[full] = runtime.instances["view"]
+    budget, full = runs[False], runs[True]
+    assert 0 < budget.images_logged < full.images_logged  # (sizes: the fakes' images are a few pixels)
+    for view, expected in ((budget, [1, 1, 2]), (full, [1, 2, 3])):  # the map: only when changed / every time
+        grid = OccupancyGrid(data=np.zeros((6, 8), dtype=np.int8), resolution=0.1, origin=Pose2D(0.0, 0.0, 0.0))
+        grid.data[2, 3:6] = 100
+        view.rec, view.monitor.slam, view._map_key, view.maps_logged = FakeRec(), FakeSlam(grid), None, 0
+        counts = []
+        for change in (False, False, True):
+            if change:
+                grid.data[4, 1] = 100
+            view._log_map()
+            counts.append(view.maps_logged)
+        assert counts == expected
+        assert view.rec.logged[-1][0] == "map/occupied" and len(view.rec.logged[-1][1].positions.as_arrow_array()) == 4
+    rerun_cli = shutil.which("rerun")
+    if rerun_cli is None:
+        pytest.skip("the rerun CLI (from rerun-sdk) is not on PATH")
+    rrd = tmp_path / "full-False" / "inspection" / "operator.rrd"
+    printed = subprocess.run([rerun_cli, "rrd", "print", "--verbose", str(rrd)], capture_output=True, text=True,
+                             timeout=120)
+    text = printed.stdout + printed.stderr
+    assert "DepthImage" in text and "Image" in text
+    assert subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, timeout=60).returncode == 0

@@ -149,7 +149,8 @@ class FakeRplidar(PtyFake):
     def sent_revolutions(self) -> list[SentRevolution]:
         """Every revolution sent so far, the one being sent included (its points so far)."""
         with self._lock:
-            return list(self.revolutions) + ([self._pending_rev] if getattr(self, "_pending_rev", None) else [])
+            pending = getattr(self, "_pending_rev", None)
+            return list(self.revolutions) + ([pending] if pending is not None and pending.angles_deg else [])
 
     def scan_bytes(self, count: int, mode: str = "standard") -> bytes:
         """The next ``count`` nodes (``standard``) or capsules (``express``) of a scan, without a pty or pacing.
@@ -274,7 +275,7 @@ class FakeRplidar(PtyFake):
         i = self._sent % n
         if i == 0:
             self._rev_offset_q6 = int(self.rng.integers(0, 64))
-            if self._pending_rev is not None:
+            if self._pending_rev is not None and self._pending_rev.angles_deg:  # a turn a fault kept back is not recorded
                 self.revolutions.append(self._pending_rev)
             self._pending_rev = SentRevolution()
         angle_q6 = (round(i * 360 * 64 / n) + self._rev_offset_q6) % (360 * 64)
@@ -311,7 +312,7 @@ class FakeRplidar(PtyFake):
         capsule = p.Capsule(index == 0, start_q6, tuple(distances), (0,) * p.CAPSULE_SAMPLES)
         points = p.capsule_measurements(capsule, next_q6, first=index == 0)
         if index % self.capsules_per_rev == 0:
-            if self._pending_rev is not None:
+            if self._pending_rev is not None and self._pending_rev.angles_deg:
                 self.revolutions.append(self._pending_rev)
             self._pending_rev = SentRevolution()
         rev = self._pending_rev

@@ -196,5 +196,9 @@ class ScanFusion(Perception):
     def stats(self) -> dict[str, Any]:
         return dict(self.counters)
 
+    def report(self) -> dict[str, Any]:
+        """summary.json ``scan_fusion``: the counters; ``stale_pseudo`` + ``no_pseudo`` scans went out LIDAR-only."""
+        return {"scan_fusion": {**self.counters, "lidar_only": self.counters["stale_pseudo"] + self.counters["no_pseudo"]}}
+
 
 PLUGINS = [ScanFusion]

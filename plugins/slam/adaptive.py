@@ -7,7 +7,8 @@ of odometry, every scan registered whatever its tilt (the paper without its adap
 
 Both also report themselves degraded while scans have stopped coming: no scan for ``silent_scans_k``
 scan periods (the median interval of the last scans), the time being the latest IMU / odometry stamp
-or the run clock, whichever is later. Each such spell is logged and counted (``silent_spells``).
+or the run clock, whichever is later. Each such spell is logged and counted (``silent_spells``) as the
+IMU / odometry stamps show it begin.
 """
 
 from __future__ import annotations
@@ -93,10 +94,12 @@ class _GraphSlam(Slam):
 
     def add_imu(self, sample: ImuSample) -> None:
         self._latest_other = max(self._latest_other, sample.header.stamp)
+        self.scans_silent()  # logs and counts a silent spell as it begins
         self.engine.add_imu(sample)
 
     def add_odometry(self, odometry: WheelOdometry) -> None:
         self._latest_other = max(self._latest_other, odometry.header.stamp)
+        self.scans_silent()  # logs and counts a silent spell as it begins
         self.engine.add_odometry(odometry)
 
     def add_message(self, message: Message) -> None:

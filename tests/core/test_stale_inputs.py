@@ -416,6 +416,7 @@ def test_bench_nav_goes_on_with_the_lidar_alone_when_the_depth_camera_is_silent(
     episode = depth["episodes"][0]
     assert 8.4 < episode["detected_s"] <= 8.9 and 11.1 <= episode["fresh_s"] <= 11.3
     assert any("LIDAR alone" in note for note in safety["notes"])
+    assert summary["scan_fusion"]["stale_pseudo"] >= 20  # 2.7 s of 10 Hz scans fused without depth
 
 
 # --------------------------------------------------------------------------- SLAM: no scans -> degraded
@@ -455,3 +456,17 @@ def test_a_slam_that_receives_no_scans_for_k_periods_reports_degraded(slam_type:
     assert slam.degraded()
     assert slam.metrics()["silent_spells"] == 2
     slam.close()
+
+
+@pytest.mark.slow
+def test_the_inspection_record_holds_the_waits(tmp_path: Any) -> None:
+    from trenchbot.plugins.inspection.record import read_record
+
+    overrides = ["mission.duration_s=8", "devices.lidar.params.faults=[{kind: silence, at_s: 4.35, for_s: 1.2}]"]
+    summary = Runtime(load_profile("bench", overrides), output_dir=tmp_path).run().as_dict()
+    assert summary["status"] == "completed", summary["error"]
+    assert summary["safety"]["stale_input_stops"] == 1
+    record = read_record(tmp_path)
+    assert [(line["t"], line["waiting"]) for line in record.sensors] == [(pytest.approx(4.6), True),
+                                                                          (pytest.approx(5.6), False)]
+    assert "scan (lidar)" in record.sensors[0]["inputs"] and "waiting for sensors" in record.sensors[0]["reason"]

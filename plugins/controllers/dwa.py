@@ -12,7 +12,12 @@ Every control cycle:
    below ``safety_margin``) comes later than the time the base needs to stop plus a reaction time;
 4. *cost*: heading (end heading vs the direction to a carrot point on the path), distance of the
    end point to the path, progress towards the carrot, clearance and speed; the cheapest
-   admissible rollout's (v, w) is the command.
+   admissible rollout's (v, w) is the command;
+5. *clearance*: an admissible rollout whose body comes nearer than ``clearance_m`` to an obstacle
+   point within the horizon pays ``CLEARANCE_PENALTY`` times the fraction of ``clearance_m`` it
+   lacks, so the robot passes an obstacle with ``clearance_m`` wherever the channel leaves room
+   and, where it does not (a gap narrower than the body plus twice ``clearance_m``), takes the
+   rollout that keeps most. Not applied while escaping (the start pose already inside the margin).
 
 Obstacles are ``ControlInput.obstacles`` (map-frame points, what the fusion policy's obstacle
 layer holds) or, when absent, the latest scan moved to the map frame through the LIDAR mount.
@@ -38,6 +43,8 @@ from trenchbot.core.plugin import PluginConfig
 from trenchbot.plugins.controllers.geometry import PathCursor, densify, mount_pose, scan_to_frame, to_body
 from trenchbot.plugins.controllers.limits import MotionLimits
 from trenchbot.plugins.controllers.safety import rectangle_distance
+
+CLEARANCE_PENALTY = 100.0  # cost of a rollout that touches an obstacle point, scaled by the clearance it lacks
 
 
 @dataclass(slots=True)
@@ -183,6 +190,10 @@ class DwaController(Controller):
         min_linear: float = Field(0.0, description="m/s; 0 forbids reversing")
         footprint_spacing: float = Field(0.06, gt=0, description="spacing of the outline points checked, m")
         safety_margin: float = Field(0.02, ge=0, description="clearance below this counts as a collision, m")
+        clearance_m: float = Field(
+            0.10, ge=0, description="rollouts that come nearer than this to an obstacle within the horizon rank after "
+            "every admissible one that keeps it (taken only where the channel leaves no room for it); 0: off, m",
+        )
         clearance_cap: float = Field(0.4, gt=0, description="clearance beyond this costs nothing, m")
         reaction_time: float = Field(0.3, ge=0, description="added to the stopping time for admissibility, s")
         obstacle_range: float = Field(3.0, gt=0, description="obstacles farther than this are ignored, m")
@@ -396,6 +407,11 @@ class DwaController(Controller):
             + c.collision_weight * collision
             + c.speed_weight * speed
         )
+        if c.clearance_m > 0 and not escape:
+            # measured to the obstacle points themselves (the field less the points' disc radius); graded, so
+            # that where no rollout keeps clearance_m (a narrow gap) the one that keeps most is preferred
+            short = np.clip((c.clearance_m - (min_clear + c.point_radius)) / c.clearance_m, 0.0, 1.0)
+            cost = cost + CLEARANCE_PENALTY * short
         cost = np.where(admissible, cost, np.inf)
         best = int(np.argmin(cost)) if admissible.any() else -1
         self.last_result = DwaResult(samples, traj, min_clear, admissible, cost, best, carrot, escape)

@@ -66,6 +66,23 @@ def clear_disc(grid: OccupancyGrid, x: float, y: float, radius: float) -> Occupa
     return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
 
+def grow_obstacles(grid: OccupancyGrid, margin: float) -> OccupancyGrid:
+    """A copy of ``grid`` with every cell within ``margin`` of an occupied cell occupied (``grid`` itself
+    when the margin is under half a cell or nothing is occupied)."""
+    cells = margin / grid.resolution
+    if cells < 0.5:
+        return grid
+    occupied = grid.occupied_mask()
+    if not occupied.any():
+        return grid
+    from scipy.ndimage import distance_transform_edt
+
+    near = distance_transform_edt(~occupied) <= cells + 1e-9
+    data = grid.data.copy()
+    data[near & ~occupied] = 100
+    return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+
+
 def pad_to_include(grid: OccupancyGrid, x: float, y: float, *, margin: float) -> OccupancyGrid:
     """``grid`` grown with unknown cells (-1) so that (x, y) lies at least ``margin`` inside it."""
     res = grid.resolution
@@ -80,6 +97,26 @@ def pad_to_include(grid: OccupancyGrid, x: float, y: float, *, margin: float) ->
     data = np.pad(grid.data, ((below, above), (left, right)), constant_values=-1)
     origin = Pose2D(x0 - left * res, y0 - below * res, grid.origin.yaw)
     return OccupancyGrid(res, origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
+
+
+def camera_view(stage: object, scan: LaserScan) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """What the depth camera contributed to ``scan`` when it is the output of the fusion ``stage``
+    (``scan-fusion``): the slots it filled (held returns) and its own ranges on every slot (nan where it
+    saw nothing: the see-through rays), or (None, None) for a scan that is not the stage's latest.
+    The ranges are the pseudo scan the stage fused (same slot layout, within its max_pseudo_age_s)."""
+    last = getattr(stage, "last", None)
+    if not isinstance(last, FusedScan) or last.scan is not scan or last.source.shape != scan.ranges.shape:
+        return None, None
+    held = np.asarray(last.source == ScanSource.DEPTH.value)
+    pseudo = getattr(stage, "pseudo", None)
+    max_age = getattr(getattr(stage, "config", None), "max_pseudo_age_s", 0.0)
+    if (
+        not isinstance(pseudo, LaserScan) or pseudo.ranges.shape != scan.ranges.shape
+        or abs(pseudo.header.stamp - scan.header.stamp) > max_age
+        or abs(pseudo.angle_min - scan.angle_min) > 1e-6 or abs(pseudo.angle_increment - scan.angle_increment) > 1e-9
+    ):
+        return held, None
+    return held, np.where(pseudo.valid_mask, pseudo.ranges, np.nan).astype(np.float64)
 
 
 class NavigationConfig(PluginConfig):
@@ -109,18 +146,35 @@ class NavigationConfig(PluginConfig):
         None, gt=0, description="with side_structure: SLAM map cells nearer the global path than this stay out of "
         "the static map (an obstacle on the path stays new however long it has been mapped), m; default width/2 + 0.05",
     )
+    clearance_m: float = Field(
+        0.10, ge=0, description="global paths keep this much more room from mapped obstacles than the planner's "
+        "inscribed radius: planned first on the map with its obstacles grown by it, on the map itself where that "
+        "finds no path (a gap too narrow for it) or the goal lies within it; 0: off, m",
+    )
     static_margin: float = Field(0.1, ge=0, description="points this near a static map obstacle are not new, m")
     confirm_hits: float = Field(1.5, gt=0, description="log-odds a new obstacle cell needs before it counts")
     cluster_link: float = Field(0.15, gt=0, description="new-obstacle points this close belong to one obstacle, m")
     layer_resolution: float = Field(0.05, gt=0)
     layer_size: float = Field(10.0, gt=1)
     layer_persistence_s: float = Field(3.0, gt=0, description="a cell not hit for this long is dropped, s")
-    layer_hold_s: float = Field(
-        10.0, ge=0, description="a cell the depth camera saw stays this long unless the camera sees through it "
-        "(LIDAR beams pass under or over what the camera sees), s",
+    layer_hold_s: float | None = Field(
+        None, ge=0, description="a cell the depth camera saw stays an obstacle this long unless the camera sees "
+        "through it (LIDAR beams pass under or over what the camera sees); none: until the camera sees it free, s",
+    )
+    pseudo_laser: str | None = Field(
+        "pseudo-laser", description="instance id of the depth -> pseudo-laser stage whose blind range (the "
+        "camera's minimum depth, its vertical field of view) bounds where the camera's rays clear held cells",
+    )
+    camera_blind_m: float = Field(
+        0.6, ge=0, description="the depth camera's blind range (depth along its axis) when the pseudo-laser stage "
+        "gives none (no frame yet, or no stage), m",
     )
     obstacle_range: float = Field(3.0, gt=0, description="obstacle points handed to DWA and the guard, m")
     stop_margin: float = Field(0.02, ge=0, description="safety guard margin around the body, m")
+    stop_distance: float = Field(
+        0.15, ge=0, description="the safety guard stops the robot this far before an obstacle in its direction of "
+        "travel (the front of its swept volume; stop_margin on top), m",
+    )
     degraded_timeout_s: float = Field(2.0, ge=0, description="stop when SLAM is degraded this long, s")
     stuck_timeout_s: float = Field(15.0, gt=0, description="replan when no progress for this long, s")
     max_replans: int = Field(5, ge=0)
@@ -199,7 +253,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.side_corridor = c.side_corridor if c.side_corridor is not None else robot.width / 2 + 0.05
         self.layer = ObstacleLayer(
             resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s,
-            hold_s=c.layer_hold_s,
+            hold_s=math.inf if c.layer_hold_s is None else c.layer_hold_s,
         )
         self.guard = SafetyGuard(
             length=robot.length,
@@ -207,6 +261,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             limits=self.limits,
             margin=c.stop_margin,
             degraded_timeout_s=c.degraded_timeout_s,
+            front_margin=c.stop_distance,
         )
         self._reset_mission()
 
@@ -253,8 +308,11 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.last_stop_reason: str | None = None
         self._progress_mark = (0.0, -math.inf)  # (arc length, stamp) of the last real progress
         self.obstacles = np.zeros((0, 2))
+        self.new_near = np.zeros((0, 2))
         self.tracking_now = False  # this cycle counts for the tracking error (not in a detour)
         self._guard_since: float | None = None
+        self._see_through_stamp = math.nan
+        self.blocked_by: dict[str, Any] | None = None  # what ended the mission when it was an overhead obstacle
 
     def on_activate(self) -> None:
         self._peers = False
@@ -278,13 +336,30 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
 
     def depth_slots(self, scan: LaserScan) -> np.ndarray | None:
         """Which slots of ``scan`` the depth camera filled, when ``scan`` is the fusion stage's latest output."""
-        if self.config.scan_fusion is None:
-            return None
-        stage = self.context.instances.get(self.config.scan_fusion)
-        last = getattr(stage, "last", None)
-        if not isinstance(last, FusedScan) or last.scan is not scan or last.source.shape != scan.ranges.shape:
-            return None
-        return np.asarray(last.source == ScanSource.DEPTH.value)
+        return camera_view(self.context.instances.get(self.config.scan_fusion or ""), scan)[0]
+
+    def camera_blind(self) -> float:
+        """The depth camera's blind range (see ``pseudo_laser``), m."""
+        stage = self.context.instances.get(self.config.pseudo_laser or "")
+        blind = getattr(stage, "blind_range_m", None)
+        return float(blind) if isinstance(blind, int | float) else self.config.camera_blind_m
+
+    def update_layer(self, pose: Pose2D, scan: LaserScan) -> None:
+        """Fuse ``scan`` (seen from the robot at ``pose``) into the obstacle layer, with the depth camera's
+        slots held and its view clearing held cells beyond its blind range (obstacle_layer docstring)."""
+        sensor = pose.compose(self.sensor_mount(scan.header.frame_id))
+        stage = self.context.instances.get(self.config.scan_fusion or "")
+        held, see_through = camera_view(stage, scan)
+        if see_through is not None:
+            stamp = float(getattr(getattr(stage, "pseudo", None), "header", Header(math.nan, "")).stamp)
+            if stamp == self._see_through_stamp:
+                see_through = None  # that depth frame has cleared its cells already
+            else:
+                self._see_through_stamp = stamp
+        self.layer.update(
+            sensor, scan, held=held, held_origin=self.camera if held is not None else None,
+            held_blind=self.camera_blind(), see_through=see_through,
+        )
 
     def set_goal(self, x: float, y: float) -> None:
         """A new mission: forget the last one's path and statistics."""
@@ -301,9 +376,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self.travelled += pose.distance_to(self.pose)
         self.pose = pose
         if inputs.scan is not None:
-            sensor = pose.compose(self.sensor_mount(inputs.scan.header.frame_id))
-            held = self.depth_slots(inputs.scan)
-            self.layer.update(sensor, inputs.scan, held=held, held_origin=self.camera if held is not None else None)
+            self.update_layer(pose, inputs.scan)
         stop = VelocityCommand(t, 0.0, 0.0)
         if self.finished or self.goal is None:
             self.mode = "done" if self.finished else "idle"
@@ -320,6 +393,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self._finish(t, success=True)
             return stop
         self.obstacles = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range)
+        self.new_near = self.new_obstacles(self.obstacles)  # the guard keeps stop_distance from these
         arrived = self._approach is None and self._at_substitute(pose, inputs.velocity)
         if self._goal_lost or (arrived and not self._goal_ahead(pose)):
             self._wait_for_goal(t)
@@ -335,12 +409,14 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             if self.finished or self.global_path is None:
                 return stop
         peer_inputs = ControlInput(t, pose, inputs.velocity, self.global_path, inputs.scan, self.obstacles)
+        # the last centimetres to a goal beside an obstacle go up to stop_margin of it, not stop_distance
+        self.guard.front_margin = 0.0 if approach else self.config.stop_distance
         command = self._approach_goal(peer_inputs) if approach else self.navigate(peer_inputs, proj.s)
         if self.finished:
             return stop
         command = self.limits.clamp(command)
         degraded = bool(self.slam.degraded()) if self.slam is not None else False
-        command, reason = self.guard.filter(t, pose, command, self.obstacles, degraded=degraded)
+        command, reason = self.guard.filter(t, pose, command, self.obstacles, degraded=degraded, ahead=self.new_near)
         self.last_stop_reason = reason
         if reason == "imminent collision":
             self._guard_since = t if self._guard_since is None else self._guard_since
@@ -395,13 +471,13 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         goal = frame.inverse().compose(Pose2D(self.goal[0], self.goal[1], pose.yaw))
         self.mode = "planning"
         radius = self.config.goal_search_radius if substitute else 0.0
-        result, target = self._plan_on(grid, start, goal, goal_radius=radius)
+        result, target = self._plan_with_clearance(grid, start, goal, goal_radius=radius)
         self.plan_result = result
         if not result.found or result.path is None or len(result.path) == 0:
             if not counted:
                 return False
             self.plan_failures += 1
-            self.failure = f"global planning failed: {result.reason or 'no path'}"
+            self.failure = self._blocked_failure(f"global planning failed: {result.reason or 'no path'}")
             self._next_plan_at = t + self.config.plan_retry_s
             if self.plan_failures >= self.config.max_plan_failures:
                 self._finish(t, success=False)
@@ -430,6 +506,18 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if self.config.publish:
             self.context.publish(f"{self.instance_id}/global", self.global_path)
         return True
+
+    def _plan_with_clearance(
+        self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D, *, goal_radius: float = 0.0
+    ) -> tuple[PlanResult, Pose2D]:
+        """:meth:`_plan_on` on ``grid`` with its occupied cells grown by ``clearance_m`` (to the goal itself,
+        no substitute), then, where that finds no path, on ``grid`` itself."""
+        grown = grow_obstacles(grid, self.config.clearance_m)
+        if grown is not grid:
+            result, target = self._plan_on(grown, start, goal)
+            if result.found and result.path is not None and len(result.path) > 0:
+                return result, target
+        return self._plan_on(grid, start, goal, goal_radius=goal_radius)
 
     def _plan_on(
         self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D, *, goal_radius: float = 0.0
@@ -684,7 +772,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         if t - mark_t < self.config.stuck_timeout_s:
             return
         if self.replans >= self.config.max_replans:
-            self.failure = f"no progress for {t - mark_t:.1f} s after {self.replans} replans"
+            self.failure = self._blocked_failure(f"no progress for {t - mark_t:.1f} s after {self.replans} replans")
             self._finish(t, success=False)
             return
         self.replans += 1
@@ -708,6 +796,48 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.context.request_stop(f"{self.name} mission over ({outcome})")
 
     # ------------------------------------------------------------------ obstacles on the path
+
+    def overhead_obstacle(self) -> FloatArray | None:
+        """The nearest point (planning frame) of an obstacle only the depth camera sees (the layer's held
+        cells: above or below the LIDAR plane) that lies within ``path_clearance`` of the global path
+        between the robot and ``obstacle_lookahead`` + one robot length ahead; None when there is none."""
+        cursor, pose = self.global_cursor, self.pose
+        if cursor is None or pose is None:
+            return None
+        layer = self.layer
+        rows, cols = np.nonzero(layer.occupied_mask() & np.isfinite(layer.held_hit))
+        if len(rows) == 0:
+            return None
+        res = layer.resolution
+        pts = np.column_stack(((cols + layer.origin[0] + 0.5) * res, (rows + layer.origin[1] + 0.5) * res))
+        pts = self.new_obstacles(pts)
+        if len(pts) == 0:
+            return None
+        s0 = cursor.project(pose.x, pose.y, update=False).s
+        ahead = (cursor.s >= s0 - self.robot.length / 2) & (
+            cursor.s <= s0 + self.config.obstacle_lookahead + self.robot.length
+        )
+        if not ahead.any():
+            return None
+        dist, _ = cKDTree(cursor.points[ahead]).query(pts, distance_upper_bound=self.path_clearance)
+        on_path = pts[np.isfinite(dist)]
+        if len(on_path) == 0:
+            return None
+        return on_path[int(np.argmin(np.hypot(on_path[:, 0] - pose.x, on_path[:, 1] - pose.y)))]
+
+    def _blocked_failure(self, failure: str) -> str:
+        """``failure``, led by "blocked by an overhead obstacle at X m" (X: its planning-frame x, the
+        position along a trench that runs along x) when such an obstacle lies on the path ahead; the
+        obstacle is kept in ``blocked_by`` for the summary and the inspection mission."""
+        point = self.overhead_obstacle()
+        if point is None:
+            self.blocked_by = None
+            return failure
+        x, y = float(point[0]), float(point[1])
+        message = f"blocked by an overhead obstacle at {x:.2f} m"
+        self.blocked_by = {"obstacle": "overhead", "at_m": round(x, 3), "x": round(x, 3), "y": round(y, 3),
+                           "message": message}
+        return f"{message} ({failure})"
 
     def new_obstacles(self, points: FloatArray) -> FloatArray:
         """The points (planning frame) that the static map does not explain."""
@@ -854,7 +984,8 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self.local_planner_failures += 1
             return VelocityCommand(inputs.stamp, 0.0, 0.0)
         obstacles = inputs.obstacles if inputs.obstacles is not None else np.zeros((0, 2))
-        if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(command), obstacles):
+        ahead = self.new_near if obstacles is self.obstacles else None
+        if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(command), obstacles, ahead=ahead):
             return command
         result = getattr(self.local, "last_result", None)
         cost = getattr(result, "cost", None)
@@ -866,7 +997,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             if not math.isfinite(float(cost[i])):
                 break
             candidate = VelocityCommand(inputs.stamp, float(samples[i, 0]), float(samples[i, 1]))
-            if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(candidate), obstacles):
+            if not self.guard.imminent_collision(inputs.pose, self.limits.clamp(candidate), obstacles, ahead=ahead):
                 return candidate
         return VelocityCommand(inputs.stamp, 0.0, 0.0)
 
@@ -930,6 +1061,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             "detours_cut_short": self.detours_cut_short,
             "collision_stops": self.guard.collision_stops,
             "pose_lost_stops": self.guard.pose_lost_stops,
+            "blocked_by": dict(self.blocked_by) if self.blocked_by is not None else None,
         }
 
     def report(self) -> dict[str, Any]:
@@ -946,4 +1078,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             "success", "time_s", "path_length_m", "tracking_error_m", "tracking_error_max_m",
             "local_planner_calls", "replans", "fusion",
         )
-        return {key: st[key] for key in keys}
+        out = {key: st[key] for key in keys}
+        if st["blocked_by"] is not None:
+            out["blocked_by"] = st["blocked_by"]
+        return out

@@ -6,13 +6,20 @@ it again (Nav2's obstacle layer clearing): no ghost obstacles. Cells not hit for
 ``persistence_s`` drop out as well (an obstacle that left the field of view of a narrow sensor).
 
 *Held* returns: a fused scan's slots that came from the depth camera's pseudo-laser (something
-the LIDAR plane passes under or over, such as a bracket arm at 0.3 m above the floor) mark their
-cells as held for ``hold_s``. While a cell is held only another held beam (the camera seeing
-through it) clears it; a LIDAR beam crossing it says nothing about the height the camera saw.
-Held beams are traced from the camera (``held_origin``), not from the scan's origin: from the
-robot's centre, 0.22 m behind the camera, their rays crossed a thin arm's cells on the way past it.
-Without holding, the LIDAR cleared a bracket arm the moment the camera lost sight of it (inside its
-0.6 m minimum range), seconds before the robot's body reached it.
+the LIDAR plane passes under or over, such as a bracket arm at 0.3 m above the floor or a cable
+hanging across the channel) mark their cells as held. A held cell stays an obstacle until the
+camera sees through it (``hold_s`` is infinite by default; a finite one lets held cells expire):
+a LIDAR beam crossing it says nothing about the height the camera saw, and a cell the camera no
+longer sees (inside its minimum range, outside its field of view) is unseen, not free.
+
+The camera's beams are traced from the camera (``held_origin``), not from the scan's origin: from
+the robot's centre, 0.22 m behind the camera, their rays crossed a thin arm's cells on the way past
+it. They clear only beyond ``held_blind`` (the camera's blind range: no pixel is valid nearer than
+its minimum depth, 0.6 m for the Astra, so a ray through a nearer cell saw nothing there): a cable
+0.5 m in front of the camera, on the ray to a bracket 1.5 m away, stays. ``see_through`` adds the
+camera's view of slots where the fused scan kept the LIDAR's return: the camera saw the obstacle
+band free up to its own return there, so held cells on the way are cleared (its return marks
+nothing: the LIDAR's does).
 
 The grid is a square window of ``size_m`` centred on the robot, aligned to the global cell
 lattice (cell (i, j) covers [i, i+1) * resolution), and shifted as the robot moves.
@@ -31,13 +38,14 @@ from trenchbot.core.messages import FloatArray, LaserScan, OccupancyGrid, Pose2D
 @numba.njit(cache=True)
 def _trace_scan(
     logodds: np.ndarray, last_hit: np.ndarray, held_hit: np.ndarray, oxs: np.ndarray, oys: np.ndarray,
-    cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray, held: np.ndarray, max_clear: float, hit: float,
-    miss: float, clamp: float, stamp: float, hold: float,
+    cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray, held: np.ndarray, clear_from: np.ndarray,
+    marks: np.ndarray, max_clear: float, hit: float, miss: float, clamp: float, stamp: float, hold: float,
 ) -> None:  # pragma: no cover - compiled
     """Walk every beam (from its own origin) through the grid (Amanatides-Woo): cells passed get
     ``-miss`` once per scan, the cell of the return ``+hit``; a cell hit by any beam of this scan is not
     cleared by another. A held cell (hit by a held beam within ``hold`` s) is cleared by held beams
-    only (``touched`` 3)."""
+    only (``touched`` 3). A beam clears nothing nearer its origin than ``clear_from`` (cells), and one
+    with ``marks`` False marks no hit (the camera's see-through beams)."""
     n = logodds.shape[0]
     touched = np.zeros((n, n), dtype=np.uint8)  # 1 passed, 2 hit, 3 passed by a held beam
     for b in range(ranges.shape[0]):
@@ -46,7 +54,7 @@ def _trace_scan(
         dx, dy = cos[b], sin[b]
         hx, hy = ox + dx * r, oy + dy * r
         hc, hr = int(math.floor(hx)), int(math.floor(hy))  # noqa: RUF046 - numba
-        if 0 <= hc < n and 0 <= hr < n:
+        if marks[b] and math.isfinite(r) and 0 <= hc < n and 0 <= hr < n:
             touched[hr, hc] = 2
             if held[b]:
                 held_hit[hr, hc] = stamp
@@ -62,11 +70,13 @@ def _trace_scan(
         while t < length:
             if c == hc and row == hr:
                 break
-            if 0 <= c < n and 0 <= row < n:
+            if t < clear_from[b]:
+                pass
+            elif 0 <= c < n and 0 <= row < n:
                 mark = touched[row, c]
                 if mark == 0 or (mark == 1 and held[b]):
                     touched[row, c] = 3 if held[b] else 1
-            elif t > 0:
+            elif t > clear_from[b]:
                 break
             if t_c < t_r:
                 t = t_c
@@ -79,7 +89,8 @@ def _trace_scan(
     for i in range(n):
         for j in range(n):
             mark = touched[i, j]
-            if mark == 3 or (mark == 1 and stamp - held_hit[i, j] > hold):
+            unheld = not math.isfinite(held_hit[i, j]) or stamp - held_hit[i, j] > hold
+            if mark == 3 or (mark == 1 and unheld):
                 logodds[i, j] = max(logodds[i, j] - miss, -clamp)
             elif mark == 2:
                 logodds[i, j] = min(logodds[i, j] + hit, clamp)
@@ -98,7 +109,7 @@ class ObstacleLayer:
         threshold: float = 0.6,
         persistence_s: float = 5.0,
         max_clear_range: float = 4.5,
-        hold_s: float = 10.0,
+        hold_s: float = math.inf,
     ) -> None:
         if resolution <= 0 or size_m <= 2 * resolution:
             raise ConfigError(f"obstacle layer: bad geometry (resolution {resolution}, size {size_m})")
@@ -150,13 +161,18 @@ class ObstacleLayer:
 
     def update(
         self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None, *, held: np.ndarray | None = None,
-        held_origin: tuple[float, float] | None = None,
+        held_origin: tuple[float, float] | None = None, held_blind: float = 0.0,
+        see_through: np.ndarray | None = None,
     ) -> None:
         """Fuse one scan seen from ``sensor_pose`` (the sensor's pose in the map frame).
 
         ``held``: per beam, True for returns of a sensor that sees what the LIDAR plane misses (the
         depth slots of a fused scan); see the module docstring. ``held_origin``: where, in the scan's
-        frame, that sensor sits (the camera): held beams are traced from there to their returns."""
+        frame, that sensor sits (the camera): held beams are traced from there to their returns, and
+        clear cells only farther than ``held_blind`` from it along the camera's axis (the scan's
+        heading). ``see_through``: per beam, the camera's own range on the same bearings (nan where it
+        saw nothing), traced like held beams wherever the scan's slot is not held, clearing but not
+        marking."""
         self.stamp = float(scan.header.stamp if stamp is None else stamp)
         self.recentre(sensor_pose.x, sensor_pose.y)
         res = self.resolution
@@ -166,7 +182,7 @@ class ObstacleLayer:
         with np.errstate(invalid="ignore"):
             open_beam = (np.isposinf(raw) | (np.isfinite(raw) & (raw > scan.range_max)))
         use = valid | open_beam
-        angles = scan.angles[use] + sensor_pose.yaw
+        beam_angles = scan.angles[use]
         ranges = np.where(valid[use], raw[use], np.inf)
         if held is None:
             held_beams = np.zeros(len(ranges), dtype=np.bool_)
@@ -175,9 +191,27 @@ class ObstacleLayer:
             if held.shape != raw.shape:
                 raise ConfigError(f"obstacle layer: held mask has {held.shape} entries for {raw.shape} beams")
             held_beams = np.ascontiguousarray(held[use] & valid[use])
+        marks = np.ones(len(ranges), dtype=np.bool_)
+        if see_through is not None and held_origin is not None:
+            extra = np.asarray(see_through, dtype=np.float64)
+            if extra.shape != raw.shape:
+                raise ConfigError(
+                    f"obstacle layer: see_through has {extra.shape} entries for {raw.shape} beams"
+                )
+            taken = np.zeros(raw.shape, dtype=np.bool_)
+            if held is not None:
+                taken = held & valid
+            with np.errstate(invalid="ignore"):
+                extra_use = np.isfinite(extra) & (extra > 0) & ~taken
+            beam_angles = np.concatenate((beam_angles, scan.angles[extra_use]))
+            ranges = np.concatenate((ranges, extra[extra_use]))
+            held_beams = np.concatenate((held_beams, np.ones(int(extra_use.sum()), dtype=np.bool_)))
+            marks = np.concatenate((marks, np.zeros(int(extra_use.sum()), dtype=np.bool_)))
+        angles = beam_angles + sensor_pose.yaw
         cos, sin = np.cos(angles), np.sin(angles)
         ox = np.full(len(ranges), sensor_pose.x)
         oy = np.full(len(ranges), sensor_pose.y)
+        clear_from = np.zeros(len(ranges))
         if held_origin is not None and held_beams.any():
             # the held returns as points, re-aimed from the camera: the LIDAR-frame ray from the robot's
             # centre crosses cells the camera's line of sight does not (a thin arm's, on the way past it)
@@ -193,10 +227,14 @@ class ObstacleLayer:
             cos[k], sin[k] = (hx[ok] - cx) / length[ok], (hy[ok] - cy) / length[ok]
             ranges = ranges.copy()
             ranges[k] = length[ok]
+            if held_blind > 0:
+                # depth is measured along the camera's axis: a ray at angle a off it reaches depth d at d / cos a
+                axial = np.maximum(cos[k] * c0 + sin[k] * s0, 0.05)
+                clear_from[k] = held_blind / axial
         _trace_scan(
             self.logodds, self.last_hit, self.held_hit, ox / res - self.origin[0], oy / res - self.origin[1],
-            cos, sin, ranges / res, held_beams, self.max_clear_range / res, self.hit, self.miss, self.clamp,
-            self.stamp, self.hold_s,
+            cos, sin, ranges / res, held_beams, clear_from / res, marks, self.max_clear_range / res, self.hit,
+            self.miss, self.clamp, self.stamp, self.hold_s,
         )
 
     def clear(self) -> None:
@@ -208,7 +246,8 @@ class ObstacleLayer:
 
     def occupied_mask(self) -> np.ndarray:
         """Cells above the threshold hit within ``persistence_s`` (held cells: within ``hold_s``)."""
-        fresh = ((self.stamp - self.last_hit) <= self.persistence_s) | ((self.stamp - self.held_hit) <= self.hold_s)
+        held = np.isfinite(self.held_hit) & ((self.stamp - self.held_hit) <= self.hold_s)
+        fresh = ((self.stamp - self.last_hit) <= self.persistence_s) | held
         return (self.logodds >= self.threshold) & fresh
 
     def occupied_points(self, centre: tuple[float, float] | None = None, radius: float | None = None) -> FloatArray:

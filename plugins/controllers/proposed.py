@@ -24,7 +24,7 @@ local planner call, counted as ``detour_replans``.
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
@@ -55,6 +55,11 @@ class ProposedFusion(NavigationPolicy):
             False, description="reference DWA to a path planned around the obstacle on the obstacle layer; false "
             "(the default, the paper's wording): the straight segment to the local goal, DWA keeping its own margin"
         )
+        clearance_horizon_s: float = Field(
+            1.0, ge=0, description="while tracking: a tracker command that would bring the body nearer than "
+            "clearance_m to an obstacle within this time hands the cycle to DWA on the same path (its rollouts keep "
+            "clearance_m where there is room); 0: off, s",
+        )
 
     config: Config
 
@@ -64,6 +69,8 @@ class ProposedFusion(NavigationPolicy):
         self._next_refresh = -math.inf
         self._ignore_static = False  # the detour began for an obstacle the static map explains
         self.track_path: Path | None = None  # what the tracker follows: the global path or the way back to it
+        self.clearance_cycles = 0  # tracking cycles DWA drove to keep clearance_m
+        self._clearance_dwa = False
 
     def on_new_path(self, path: Path, t: float) -> None:
         self.mode = "track"
@@ -195,11 +202,31 @@ class ProposedFusion(NavigationPolicy):
         return self._track(inputs)
 
     def _track(self, inputs: ControlInput) -> VelocityCommand:
-        """The tracker on the path it follows now: the global path, or the way back onto it."""
+        """The tracker on the path it follows now: the global path, or the way back onto it. Where the
+        tracker's command would pass an obstacle nearer than ``clearance_m`` (the tracker cuts the corners
+        of a path planned round it, by up to 7 cm), DWA drives this cycle on the same path."""
         if self.track_path is not inputs.path and self.track_path is not None:
             inputs = ControlInput(inputs.stamp, inputs.pose, inputs.velocity, self.track_path, inputs.scan,
                                   inputs.obstacles)
-        return self.tracker_ctl.compute(inputs)
+        command = self.tracker_ctl.compute(inputs)
+        c = self.config
+        obstacles = inputs.obstacles
+        if c.clearance_m <= 0 or c.clearance_horizon_s <= 0 or obstacles is None or len(obstacles) == 0:
+            return command
+        if not self.guard.comes_within(inputs.pose, self.limits.clamp(command), obstacles, c.clearance_m,
+                                       c.clearance_horizon_s):
+            self._clearance_dwa = False
+            return command
+        if not self._clearance_dwa:
+            self.local.reset()
+            self._clearance_dwa = True
+        self.clearance_cycles += 1
+        assert inputs.path is not None
+        return self.run_local_planner(inputs, inputs.path)
+
+
+    def stats(self) -> dict[str, Any]:
+        return {**super().stats(), "clearance_cycles": self.clearance_cycles}
 
 
 PLUGINS = [ProposedFusion]

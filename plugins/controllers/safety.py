@@ -1,10 +1,14 @@
 """Safety stops, applied to every command a fusion policy sends.
 
 - **Imminent collision**: the commanded (v, w) is held for the time the base needs to stop plus
-  a reaction time; if the body (its rectangle, grown by ``margin``) would come nearer than
-  ``margin`` to an obstacle point *and nearer than it is now*, the command is replaced by a stop.
-  Motions that take the body away from an obstacle it is already close to stay allowed, so the
-  guard never freezes the robot against a wall.
+  a reaction time; if the swept volume (the body rectangle at each pose along the way, its face
+  in the direction of travel moved out by ``front_margin`` for the points the caller counts as
+  new obstacles, all of them by default) would come nearer than ``margin`` to an obstacle point *and nearer than it is now*, the command is replaced by a stop. Motions that
+  take the body away from an obstacle it is already close to stay allowed, so the guard never
+  freezes the robot against a wall. The obstacle points are whatever the caller knows: the
+  navigation policies hand it their obstacle layer (the LIDAR's returns and the depth camera's
+  held ones, which stay while the camera is too near to see them), so a cable hanging across
+  the channel above the LIDAR plane stops the robot ``front_margin`` before it.
 - **Pose lost**: while SLAM reports itself degraded for longer than ``degraded_timeout_s`` the
   robot stops, and moves again once the pose is back.
 
@@ -41,9 +45,11 @@ class SafetyGuard:
         reaction_time: float = 0.3,
         degraded_timeout_s: float = 2.0,
         steps: int = 8,
+        front_margin: float = 0.0,
     ) -> None:
         self.half_length = length / 2
         self.half_width = width / 2
+        self.front_margin = front_margin
         self.limits = limits
         self.margin = margin
         self.reaction_time = reaction_time
@@ -69,18 +75,52 @@ class SafetyGuard:
             self._degraded_since = stamp
         return stamp - self._degraded_since > self.degraded_timeout_s
 
-    def imminent_collision(self, pose: Pose2D, command: VelocityCommand, obstacles: FloatArray) -> bool:
-        if len(obstacles) == 0 or (command.linear == 0.0 and command.angular == 0.0):
+    def imminent_collision(
+        self, pose: Pose2D, command: VelocityCommand, obstacles: FloatArray, *, ahead: FloatArray | None = None
+    ) -> bool:
+        """Would holding ``command`` for the stopping time bring the swept body nearer than ``margin`` to an
+        obstacle point (and nearer than it is now)? ``ahead``: the points that count with ``front_margin``
+        (every point of ``obstacles`` when None; pass the new obstacles to keep the mapped walls, which
+        the path keeps the planner's margin from, at ``margin`` only)."""
+        if command.linear == 0.0 and command.angular == 0.0:
             return False
         v, w = command.linear, command.angular
         t_stop = max(abs(v) / self.limits.linear_accel, abs(w) / self.limits.angular_accel) + self.reaction_time
-        reach = abs(v) * t_stop + abs(w) * t_stop * math.hypot(self.half_length, self.half_width)
+        if ahead is None:
+            return self._closing(pose, v, w, t_stop, obstacles, self.front_margin)
+        return self._closing(pose, v, w, t_stop, obstacles, 0.0) or self._closing(
+            pose, v, w, t_stop, ahead, self.front_margin
+        )
+
+    def comes_within(
+        self, pose: Pose2D, command: VelocityCommand, obstacles: FloatArray, distance: float, horizon: float
+    ) -> bool:
+        """Would holding ``command`` for ``horizon`` seconds bring the body nearer than ``distance`` to an
+        obstacle point, and nearer than it is now (the clearance test of path tracking)?"""
+        if command.linear == 0.0 and command.angular == 0.0:
+            return False
+        return self._closing(pose, command.linear, command.angular, horizon, obstacles, 0.0, margin=distance)
+
+    def _closing(
+        self, pose: Pose2D, v: float, w: float, t_stop: float, obstacles: FloatArray, front: float,
+        *, margin: float | None = None,
+    ) -> bool:
+        margin = self.margin if margin is None else margin
+        if len(obstacles) == 0:
+            return False
+        # the swept rectangle: the face in the direction of travel moved out by ``front``
+        ext = front if abs(v) > 1e-9 else 0.0
+        shift = math.copysign(ext / 2, v)
+        half_length = self.half_length + ext / 2
+        radius = math.hypot(half_length + abs(shift), self.half_width)
+        reach = abs(v) * t_stop + abs(w) * t_stop * radius
         body = to_body(obstacles, pose)
-        near = np.hypot(body[:, 0], body[:, 1]) <= math.hypot(self.half_length, self.half_width) + reach + self.margin
+        near = np.hypot(body[:, 0], body[:, 1]) <= radius + reach + margin
         body = body[near]
         if len(body) == 0:
             return False
-        now = rectangle_distance(body, self.half_length, self.half_width)
+        offset = np.array([shift, 0.0])
+        now = rectangle_distance(body - offset, half_length, self.half_width)
         t = np.linspace(t_stop / self.steps, t_stop, self.steps)
         theta = w * t
         straight = abs(w) < 1e-6
@@ -90,19 +130,20 @@ class SafetyGuard:
         dx = body[None, :, 0] - xs[:, None]
         dy = body[None, :, 1] - ys[:, None]
         local = np.stack((c[:, None] * dx + s[:, None] * dy, -s[:, None] * dx + c[:, None] * dy), axis=-1)
-        future = rectangle_distance(local, self.half_length, self.half_width)
-        closing = (future < self.margin) & (future < now[None, :] - 1e-3)
+        future = rectangle_distance(local - offset, half_length, self.half_width)
+        closing = (future < margin) & (future < now[None, :] - 1e-3)
         return bool(closing.any())
 
     def filter(
-        self, stamp: float, pose: Pose2D, command: VelocityCommand, obstacles: FloatArray, *, degraded: bool = False
+        self, stamp: float, pose: Pose2D, command: VelocityCommand, obstacles: FloatArray, *, degraded: bool = False,
+        ahead: FloatArray | None = None,
     ) -> tuple[VelocityCommand, str | None]:
-        """The command to send and, when it was replaced by a stop, why."""
+        """The command to send and, when it was replaced by a stop, why (``ahead``: see imminent_collision)."""
         self.min_clearance = min(self.min_clearance, self.clearance(pose, obstacles))
         reason: str | None = None
         if self.pose_lost(degraded, stamp):
             reason = "pose lost"
-        elif self.imminent_collision(pose, command, obstacles):
+        elif self.imminent_collision(pose, command, obstacles, ahead=ahead):
             reason = "imminent collision"
         if reason is not None and reason != self._stopping_for:
             if reason == "pose lost":

@@ -81,6 +81,7 @@ class PseudoLaserBase(Perception):
         self.frames = 0
         self.frames_with_attitude = 0
         self.last_time_ms = 0.0
+        self.blind_range_m: float | None = None  # set by convert: see blind_range
 
     # ------------------------------------------------------------------ runtime
 
@@ -123,11 +124,32 @@ class PseudoLaserBase(Perception):
         pitch = live_pitch if pitch is None else pitch
         ranges = self.ranges_from_depth(image, roll, pitch)
         self.frames += 1
+        self.blind_range_m = self.blind_range(image)
         scan = self.layout.empty_scan(
             Header(image.header.stamp, self.config.frame_id), range_min=0.0, range_max=self.max_output_range(image)
         )
         scan.ranges = ranges
         return scan
+
+    def blind_range(self, image: DepthImage) -> float:
+        """Depth along the camera's axis (m) inside which it cannot see the whole obstacle band
+        [step_height, top_height + top_margin]: the image's minimum depth, or nearer still where the
+        vertical field of view does not yet span the band (the mount's pitch shifts that field).
+
+        A pixel ray that passes through a point nearer than this saw nothing there: obstacle
+        layers must not take such a ray for the camera seeing the point free."""
+        k = image.intrinsics
+        pitch = math.radians(self.mount.pitch_deg)  # positive: nose (and the optical axis) down
+        up = math.atan2(k.cy, k.fy) - pitch  # elevation of the top row above the horizontal
+        down = math.atan2(k.height - 1 - k.cy, k.fy) + pitch  # depression of the bottom row
+        blind = float(image.range_min)
+        band_top = self.top_height + self.config.top_margin - self.mount.z
+        band_bottom = self.mount.z - self.step_height
+        for extent, angle in ((band_top, up), (band_bottom, down)):
+            if extent <= 0:
+                continue
+            blind = max(blind, extent / math.tan(angle) if angle > 1e-6 else math.inf)
+        return blind
 
     def max_output_range(self, image: DepthImage) -> float:
         """Farthest planar range a pixel can give: the widest column at the camera's range_max."""

@@ -12,6 +12,13 @@ from trenchbot.core.cli import subgroup
 from trenchbot.core.errors import ConfigError
 from trenchbot.core.fileio import atomic_write_text
 
+#: ``world map --resolution`` bounds (m) and the most cells a map may have
+MIN_MAP_RESOLUTION_M = 0.01
+MAX_MAP_RESOLUTION_M = 1.0
+MAX_MAP_CELLS = 50_000_000
+#: the longest ``sim record`` (simulated seconds)
+MAX_RECORD_S = 7200.0
+
 
 def _parse_pose(text: str) -> tuple[float, float, float]:
     try:
@@ -22,6 +29,8 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
         parts.append(0.0)
     if len(parts) != 3:
         raise ConfigError(f"--at must be X,Y,YAW (m, m, deg), got {text!r}", key_path="at")
+    if not all(math.isfinite(p) for p in parts):
+        raise ConfigError(f"--at must be finite, got {text!r}", key_path="at")
     return parts[0], parts[1], parts[2]
 
 
@@ -33,7 +42,7 @@ def register_commands(app: typer.Typer) -> None:
     def world_generate(
         out: Annotated[Path, typer.Option("--out", "-o", help="World YAML to write.")],
         seed: Annotated[int, typer.Option(help="Same seed -> same world.")] = 0,
-        length: Annotated[float, typer.Option(help="Main trench length (m), 10-100.")] = 40.0,
+        length: Annotated[float, typer.Option(help="Main trench length (m), 5-200.")] = 40.0,
         bends: Annotated[int, typer.Option(help="Number of bends.")] = 0,
         junctions: Annotated[int, typer.Option(help="Number of side branches.")] = 0,
         roughness: Annotated[float, typer.Option(help="Floor roughness, standard deviation (m).")] = 0.01,
@@ -45,7 +54,11 @@ def register_commands(app: typer.Typer) -> None:
         slopes: Annotated[int, typer.Option(help="Number of slopes (ramps).")] = 1,
         name: Annotated[str | None, typer.Option(help="World name (default: gen-SEED-LENGTH).")] = None,
     ) -> None:
-        """Generate a random trench world (same seed -> same world)."""
+        """Generate a random trench world (same seed -> same world).
+
+        Every option is bounded (GeneratorOptions: length 5-200 m, at most 6 bends, 4 junctions...);
+        a value outside is an error (exit 2) naming the option, and every world written validates.
+        """
         from trenchbot.sim.generator import generate_world
 
         world = generate_world(dict(
@@ -86,9 +99,18 @@ def register_commands(app: typer.Typer) -> None:
         from trenchbot.sim.simulator import scene_for
         from trenchbot.sim.world import load_world
 
-        if not resolution > 0:
-            raise ConfigError(f"resolution must be positive, got {resolution}", key_path="resolution")
-        grid = ground_truth_grid(scene_for(load_world(world)), resolution=resolution, t=at_time)
+        if not MIN_MAP_RESOLUTION_M <= resolution <= MAX_MAP_RESOLUTION_M:
+            raise ConfigError(f"resolution must be {MIN_MAP_RESOLUTION_M}-{MAX_MAP_RESOLUTION_M} m, got {resolution}",
+                              key_path="resolution")
+        if at_time is not None and not (math.isfinite(at_time) and at_time >= 0):
+            raise ConfigError(f"--time must be finite and >= 0, got {at_time}", key_path="time")
+        scene = scene_for(load_world(world))
+        ny, nx = scene.raster.height.shape
+        cells = math.ceil(nx * scene.raster.resolution / resolution) * math.ceil(ny * scene.raster.resolution / resolution)
+        if cells > MAX_MAP_CELLS:
+            raise ConfigError(f"{cells} cells at {resolution} m: at most {MAX_MAP_CELLS} (use a coarser --resolution)",
+                              key_path="resolution")
+        grid = ground_truth_grid(scene, resolution=resolution, t=at_time)
         out.parent.mkdir(parents=True, exist_ok=True)
         save_map(grid, out)
         occ = int((grid.data >= 65).sum())
@@ -105,8 +127,15 @@ def register_commands(app: typer.Typer) -> None:
         storage: Annotated[str, typer.Option(help="mcap or sqlite3.")] = "mcap",
         no_ir: Annotated[bool, typer.Option("--no-ir", help="Leave out the thermal camera.")] = False,
     ) -> None:
-        """Drive the trench centre line and write every sensor stream to a ROS 2 bag (rosbags)."""
+        """Drive the trench centre line and write every sensor stream to a ROS 2 bag (rosbags).
+
+        Bounded: --duration at most 7200 s, --speed at most 2 m/s, --depth-rate at most 60 Hz.
+        """
         from trenchbot.sim.record import record
+
+        for key, value, top in (("duration", duration, MAX_RECORD_S), ("speed", speed, 2.0), ("depth_rate", depth_rate, 60.0)):
+            if not (math.isfinite(value) and 0 < value <= top):
+                raise ConfigError(f"--{key.replace('_', '-')} must be > 0 and <= {top:g}, got {value}", key_path=key)
 
         result = record(world, duration, out, speed=speed, seed=seed, depth_rate=depth_rate, storage=storage,
                         with_ir=not no_ir)

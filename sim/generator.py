@@ -5,9 +5,15 @@ obstacles stand against a wall (at most one per cross-section), low cables droop
 cables *across* the channel hang above the robot's top but below the cover (so the depth camera
 sees them and the LIDAR plane does not), pipes across the floor are low enough to climb,
 pits and bumps stay shallower than the robot's largest step, and slopes are well under 35 deg.
+
+Every world it returns passes :func:`~trenchbot.sim.world.check_geometry`, for every option value
+:class:`GeneratorOptions` accepts (lengths 5 to 200 m): a feature that does not fit is left out,
+never placed past the end of its channel.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -41,12 +47,21 @@ from trenchbot.sim.world import (
     section_length,
 )
 
+#: the lengths ``trenchbot world generate`` accepts (m)
+MIN_LENGTH_M = 5.0
+MAX_LENGTH_M = 200.0
+
+
+def _down(value: float) -> float:
+    """``value`` rounded down to 0.01 (an end that must not pass the channel's end)."""
+    return math.floor(value * 100.0) / 100.0
+
 
 class GeneratorOptions(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     seed: int = 0
-    length: float = Field(40.0, ge=10.0, le=100.0, description="main trench length (m)")
+    length: float = Field(40.0, ge=MIN_LENGTH_M, le=MAX_LENGTH_M, description="main trench length (m), 5-200")
     width: float = Field(1.2, ge=0.8, le=2.0)
     depth: float = Field(1.5, ge=0.8, le=3.0)
     bends: int = Field(0, ge=0, le=6)
@@ -105,13 +120,18 @@ def generate_world(options: GeneratorOptions | dict[str, object] | None = None) 
     total = sum(section_length(x) for x in sections)
 
     def random_at(margin: float = 1.5) -> float:
+        margin = min(margin, 0.45 * total)
         return float(rng.uniform(margin, total - margin))
 
     taken: list[tuple[float, float]] = [(0.0, 2.5)]  # keep the start clear
 
     def free_spot(half: float, margin: float = 2.5, tries: int = 60) -> float | None:
+        """A centre ``at`` whose span [at - half, at + half] lies inside the trench and clear of the others."""
+        lo = max(margin, half)
+        if total - lo <= lo:
+            return None
         for _ in range(tries):
-            at = random_at(margin)
+            at = float(rng.uniform(lo, total - lo))
             if all(abs(at - c) > half + h for c, h in taken):
                 taken.append((at, half))
                 return at
@@ -147,7 +167,7 @@ def generate_world(options: GeneratorOptions | dict[str, object] | None = None) 
         each = o.sand_fraction * total / n
         for _ in range(n):
             start = float(rng.uniform(1.0, max(1.01, total - each - 0.5)))
-            floor.sand.append(SandPatch(start=round(start, 2), end=round(min(total, start + each), 2),
+            floor.sand.append(SandPatch(start=round(start, 2), end=_down(min(total, start + each)),
                                         slip=round(float(rng.uniform(0.08, 0.25)), 3),
                                         roughness=round(float(rng.uniform(0.005, 0.02)), 4)))
     n_pits = rng.poisson(o.pits_per_10m * total / 10)
@@ -163,7 +183,8 @@ def generate_world(options: GeneratorOptions | dict[str, object] | None = None) 
             floor.bumps.append(Bump(at=round(at, 2), offset=round(offset, 2), radius=round(radius, 2),
                                     height=round(float(rng.uniform(0.02, 0.06)), 3)))
 
-    brackets = BracketSpec(heights=[0.3, 0.6, 0.9, 1.2], depth=0.2, spacing=round(float(rng.uniform(0.8, 1.5)), 2))
+    heights = [h for h in (0.3, 0.6, 0.9, 1.2) if h < o.depth - 0.15]
+    brackets = BracketSpec(heights=heights, depth=0.2, spacing=round(float(rng.uniform(0.8, 1.5)), 2))
 
     # ---- obstacles against the walls, one per cross-section
     obstacles: list[BoxObstacle | CylinderObstacle | PipeObstacle | DebrisObstacle] = []
@@ -212,11 +233,13 @@ def generate_world(options: GeneratorOptions | dict[str, object] | None = None) 
             continue
         at = spot
         if rng.uniform() < 0.5:
-            hanging.append(HangingCable(at=round(at, 2), height=round(float(rng.uniform(0.38, 0.7)), 3),
-                                        sag=round(float(rng.uniform(0.05, 0.3)), 3), direction="across",
+            height = round(float(rng.uniform(0.38, 0.7)), 3)
+            sag = min(round(float(rng.uniform(0.05, 0.3)), 3), round(o.depth - height - 0.05, 3))
+            hanging.append(HangingCable(at=round(at, 2), height=height, sag=max(0.0, sag), direction="across",
                                         diameter=round(float(rng.uniform(0.02, 0.05)), 3)))
         else:
-            offset = float(rng.choice([-1, 1]) * rng.uniform(0.38, half_w - 0.05))
+            side = float(rng.choice([-1, 1]))
+            offset = side * min(float(rng.uniform(0.38, half_w - 0.05)), half_w - 0.04)
             hanging.append(HangingCable(at=round(at, 2), height=round(float(rng.uniform(0.18, 0.32)), 3),
                                         sag=round(float(rng.uniform(0.03, 0.1)), 3), direction="along",
                                         span=round(float(rng.uniform(0.6, 1.5)), 2), offset=round(offset, 3),

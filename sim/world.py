@@ -7,8 +7,16 @@ along the channel), heights are metres above the local floor. The main trench st
 world origin heading +x, floor base at z = 0.
 
 Loading (:func:`load_world`) validates the structure (wrong or unknown keys, unknown obstacle
-types) and then the geometry (brackets outside the trench, obstacles past its end...). Every
-problem is a :class:`~trenchbot.core.errors.ConfigError` naming the file and the key path.
+types, non-finite numbers) and then the geometry (brackets outside the trench, obstacles past its
+end...). Every problem is a :class:`~trenchbot.core.errors.ConfigError` naming the file and the key
+path.
+
+Sizes and counts are bounded so that building the simulator's scene stays within seconds and
+about a gigabyte: a channel is at most ``MAX_CHANNEL_LENGTH_M`` (1000 m) long, ``MAX_WIDTH_M``
+(5 m) wide and ``MAX_DEPTH_M`` (5 m) deep, brackets are at least ``MIN_BRACKET_SPACING_M``
+(0.2 m) apart and at most ``MAX_BRACKET_ARMS`` (100 000) arms in all, and every list of features
+has a maximum length (``MAX_SECTIONS``, ``MAX_JUNCTIONS``, ``MAX_FEATURES``, ``MAX_FLOOR_FEATURES``,
+``MAX_DYNAMIC``, ``MAX_KEYFRAMES``).
 """
 
 from __future__ import annotations
@@ -25,9 +33,28 @@ from trenchbot.core.fileio import atomic_write_text
 from trenchbot.core.plugin import format_validation_error
 from trenchbot.core.yamlfile import read_yaml_document
 
+#: longest channel (main trench: all sections together; a junction's branch), m
+MAX_CHANNEL_LENGTH_M = 1000.0
+#: widest channel and deepest trench, m
+MAX_WIDTH_M = 5.0
+MAX_DEPTH_M = 5.0
+#: closest bracket spacing, m, and most bracket arms in a world (positions x heights x sides x channels)
+MIN_BRACKET_SPACING_M = 0.2
+MAX_BRACKET_ARMS = 100_000
+#: most trench sections and junctions
+MAX_SECTIONS = 200
+MAX_JUNCTIONS = 20
+#: most entries of each list of features (obstacles, cables, pools, gas sources, hot spots, slopes...)
+MAX_FEATURES = 1000
+#: most pits and bumps together (each one touches the whole floor height field of its channel)
+MAX_FLOOR_FEATURES = 500
+#: most moving obstacles, and keyframes of one
+MAX_DYNAMIC = 100
+MAX_KEYFRAMES = 10_000
+
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------- trench layout
@@ -35,13 +62,13 @@ class _Strict(BaseModel):
 
 class StraightSection(_Strict):
     type: Literal["straight"] = "straight"
-    length: float = Field(10.0, gt=0, description="m")
+    length: float = Field(10.0, gt=0, le=MAX_CHANNEL_LENGTH_M, description="m")
 
 
 class BendSection(_Strict):
     type: Literal["bend"] = "bend"
     angle_deg: float = Field(90.0, description="turn angle, positive = to the left")
-    radius: float = Field(2.0, gt=0, description="radius of the centre line, m")
+    radius: float = Field(2.0, gt=0, le=100.0, description="radius of the centre line, m")
 
 
 Section = Annotated[StraightSection | BendSection, Field(discriminator="type")]
@@ -52,15 +79,17 @@ class Junction(_Strict):
 
     at: float = Field(..., ge=0, description="arc length of the branch's centre line on the main trench, m")
     side: Literal["left", "right"] = "left"
-    length: float = Field(5.0, gt=0, description="length of the branch from the main wall, m")
-    width: float = Field(1.0, gt=0, description="m")
+    length: float = Field(5.0, gt=0, le=MAX_CHANNEL_LENGTH_M, description="length of the branch from the main wall, m")
+    width: float = Field(1.0, gt=0, le=MAX_WIDTH_M, description="m")
 
 
 class TrenchLayout(_Strict):
-    width: float = Field(1.2, gt=0, description="wall to wall, m")
-    depth: float = Field(1.5, gt=0, description="floor to cover, m")
-    sections: list[Section] = Field(default_factory=lambda: [StraightSection(length=30.0)])  # type: ignore[arg-type]
-    junctions: list[Junction] = Field(default_factory=list)
+    width: float = Field(1.2, gt=0, le=MAX_WIDTH_M, description="wall to wall, m")
+    depth: float = Field(1.5, gt=0, le=MAX_DEPTH_M, description="floor to cover, m")
+    sections: list[Section] = Field(  # type: ignore[arg-type]
+        default_factory=lambda: [StraightSection(length=30.0)], min_length=1, max_length=MAX_SECTIONS
+    )
+    junctions: list[Junction] = Field(default_factory=list, max_length=MAX_JUNCTIONS)
     end_walls: bool = Field(True, description="close both ends of every channel with a wall")
 
 
@@ -68,8 +97,8 @@ class TrenchLayout(_Strict):
 
 
 class Roughness(_Strict):
-    amplitude: float = Field(0.005, ge=0, description="standard deviation of the floor height, m")
-    correlation: float = Field(0.3, gt=0, description="correlation length, m")
+    amplitude: float = Field(0.005, ge=0, le=1.0, description="standard deviation of the floor height, m")
+    correlation: float = Field(0.3, gt=0, le=10.0, description="correlation length, m")
 
 
 class Slope(_Strict):
@@ -113,17 +142,17 @@ class SandPatch(_Strict):
     start: float = Field(..., ge=0)
     end: float = Field(..., gt=0)
     slip: float = Field(0.15, ge=0, lt=1, description="fraction of track speed lost")
-    roughness: float = Field(0.015, ge=0, description="extra height standard deviation, m")
+    roughness: float = Field(0.015, ge=0, le=1.0, description="extra height standard deviation, m")
     channel: int = Field(0, ge=0)
 
 
 class FloorSpec(_Strict):
     roughness: Roughness = Field(default_factory=Roughness)
-    slopes: list[Slope] = Field(default_factory=list)
-    steps: list[Step] = Field(default_factory=list)
-    pits: list[Pit] = Field(default_factory=list)
-    bumps: list[Bump] = Field(default_factory=list)
-    sand: list[SandPatch] = Field(default_factory=list)
+    slopes: list[Slope] = Field(default_factory=list, max_length=MAX_FEATURES)
+    steps: list[Step] = Field(default_factory=list, max_length=MAX_FEATURES)
+    pits: list[Pit] = Field(default_factory=list, max_length=MAX_FLOOR_FEATURES)
+    bumps: list[Bump] = Field(default_factory=list, max_length=MAX_FLOOR_FEATURES)
+    sand: list[SandPatch] = Field(default_factory=list, max_length=MAX_FEATURES)
 
 
 # --------------------------------------------------------------------------- brackets and cables
@@ -133,15 +162,16 @@ class BracketSpec(_Strict):
     """Cantilever cable brackets on the walls, at ``spacing`` along the trench and at each height."""
 
     enabled: bool = True
-    spacing: float = Field(1.0, gt=0, description="m along the trench")
+    spacing: float = Field(1.0, ge=MIN_BRACKET_SPACING_M, description="m along the trench (at least 0.2)")
     start: float = Field(0.5, ge=0, description="first bracket, m along the trench")
-    heights: list[float] = Field(default_factory=lambda: [0.3, 0.6, 0.9, 1.2], description="m above floor")
+    heights: list[float] = Field(default_factory=lambda: [0.3, 0.6, 0.9, 1.2], max_length=20, description="m above floor")
     depth: float = Field(0.2, gt=0, description="how far an arm reaches out from the wall, m")
     thickness: float = Field(0.04, gt=0, description="arm section, m")
     sides: Literal["both", "left", "right"] = "both"
     cables_per_arm: int = Field(2, ge=0, le=6, description="cables lying on each arm, run along the wall")
     cable_diameter: float = Field(0.05, gt=0)
-    channels: list[int] = Field(default_factory=lambda: [0], description="channels that carry brackets")
+    channels: list[int] = Field(default_factory=lambda: [0], max_length=MAX_JUNCTIONS + 1,
+                                description="channels that carry brackets")
 
 
 class HangingCable(_Strict):
@@ -227,7 +257,7 @@ class DynamicObstacle(_Strict):
     start_time: float = Field(0.0, ge=0)
     stop_at: float = Field(0.0, ge=0)
     stop_duration: float = Field(5.0, ge=0)
-    keyframes: list[Keyframe] = Field(default_factory=list)
+    keyframes: list[Keyframe] = Field(default_factory=list, max_length=MAX_KEYFRAMES)
     radius: float = Field(0.15, gt=0, description="cylinder radius, m")
     size: tuple[float, float, float] = Field((0.3, 0.3, 0.5), description="box length, width, height")
     height: float = Field(0.8, gt=0, description="cylinder height, m")
@@ -264,7 +294,7 @@ def _gas_background() -> dict[str, float]:
 
 class GasSpec(_Strict):
     background: dict[Species, float] = Field(default_factory=_gas_background)  # type: ignore[arg-type]
-    sources: list[GasSource] = Field(default_factory=list)
+    sources: list[GasSource] = Field(default_factory=list, max_length=MAX_FEATURES)
 
 
 class HotSpot(_Strict):
@@ -281,7 +311,7 @@ class HotSpot(_Strict):
 class TemperatureSpec(_Strict):
     ambient_c: float = 18.0
     gradient_c_per_m: float = Field(0.0, description="change of ambient temperature along the trench")
-    hot_spots: list[HotSpot] = Field(default_factory=list)
+    hot_spots: list[HotSpot] = Field(default_factory=list, max_length=MAX_FEATURES)
 
 
 class HumiditySpec(_Strict):
@@ -302,10 +332,10 @@ class World(_Strict):
     trench: TrenchLayout = Field(default_factory=TrenchLayout)
     floor: FloorSpec = Field(default_factory=FloorSpec)
     brackets: BracketSpec = Field(default_factory=BracketSpec)
-    hanging_cables: list[HangingCable] = Field(default_factory=list)
-    obstacles: list[Obstacle] = Field(default_factory=list)
-    dynamic_obstacles: list[DynamicObstacle] = Field(default_factory=list)
-    water: list[WaterPool] = Field(default_factory=list)
+    hanging_cables: list[HangingCable] = Field(default_factory=list, max_length=MAX_FEATURES)
+    obstacles: list[Obstacle] = Field(default_factory=list, max_length=MAX_FEATURES)
+    dynamic_obstacles: list[DynamicObstacle] = Field(default_factory=list, max_length=MAX_DYNAMIC)
+    water: list[WaterPool] = Field(default_factory=list, max_length=MAX_FEATURES)
     gas: GasSpec = Field(default_factory=GasSpec)
     temperature: TemperatureSpec = Field(default_factory=TemperatureSpec)
     humidity: HumiditySpec = Field(default_factory=HumiditySpec)
@@ -354,6 +384,8 @@ def check_geometry(world: World, source: str | None = None) -> None:
     t = world.trench
     n_channels = 1 + len(t.junctions)
     main_len = world.main_length
+    if main_len > MAX_CHANNEL_LENGTH_M:
+        fail("trench.sections", f"the main trench is {main_len:g} m long: at most {MAX_CHANNEL_LENGTH_M:g} m")
     for i, sec in enumerate(t.sections):
         if isinstance(sec, BendSection):
             if sec.radius < t.width / 2:
@@ -399,6 +431,12 @@ def check_geometry(world: World, source: str | None = None) -> None:
             fail("brackets.start", f"first bracket at {br.start} m is past the end of the trench")
         if br.cables_per_arm * br.cable_diameter > br.depth:
             fail("brackets.cables_per_arm", f"{br.cables_per_arm} cables of {br.cable_diameter} m do not fit on a {br.depth} m arm")
+        sides = 2 if br.sides == "both" else 1
+        arms = sum(max(0.0, world.channel_length(c) - br.start) / br.spacing + 1 for c in br.channels if c < n_channels)
+        arms *= len(br.heights) * sides
+        if arms > MAX_BRACKET_ARMS:
+            fail("brackets.spacing", f"{arms:.0f} bracket arms at {br.spacing:g} m spacing: at most "
+                                     f"{MAX_BRACKET_ARMS} (a wider spacing, fewer heights or channels)")
 
     located: list[tuple[str, list[Slope] | list[Step] | list[Pit] | list[Bump]]] = [
         ("floor.slopes", world.floor.slopes),

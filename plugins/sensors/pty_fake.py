@@ -285,7 +285,9 @@ class PtyFake:
         with self._lock:
             self._out += out
             if len(self._out) > self.max_backlog:  # like a UART: what the host does not read is lost
-                del self._out[: len(self._out) - self.max_backlog]
+                # down to 3/4 of the limit, so that a fake streaming to a host that does not read
+                # moves its backlog once per max_backlog / 4 bytes, not once per frame
+                del self._out[: len(self._out) - self.max_backlog * 3 // 4]
 
     def emit_frame(self, frame: bytes, checksum_at: int | None = None) -> None:
         """Queue one protocol frame, with frame-level faults (bad checksum at ``checksum_at``, truncation).

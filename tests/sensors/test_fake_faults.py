@@ -270,3 +270,25 @@ def test_fake_plugins_take_faults_in_params_and_name_a_bad_one() -> None:
         RplidarFakePty({"faults": [{"kind": "melt", "at_s": 1, "for_s": 2}]}, context=ctx)
     with pytest.raises(ConfigError, match="overlap"):
         FakeChassis(faults=[{"kind": "silence", "at_s": 1, "for_s": 2}, {"kind": "freeze", "at_s": 2, "for_s": 2}])
+
+
+def test_the_chassis_driver_publishes_no_frozen_status_and_then_times_out(fakes: list[Any]) -> None:
+    from trenchbot.plugins.sensors.chassis.driver import SerialChassis
+
+    clock = HandClock()
+    fake = FakeChassis(faults=[{"kind": "freeze", "at_s": 5, "for_s": 100}], clock=clock).start()
+    fakes.append(fake)
+    dev = SerialChassis({"port": fake.port, "response_timeout_s": 1.0, "status_timeout_s": 0.5},
+                        context=RuntimeContext(clock=WallClock()), instance_id="chassis")
+    try:
+        dev.setup()
+        drain(dev, lambda got: len(got) >= 3)
+        enter(fake, clock, 6.0, "freeze")
+        published: list[Any] = []
+        with pytest.raises(DeviceTimeout, match=r"repeat board time|no STATUS frame"):
+            wait_for(lambda: published.extend(dev.read(float("inf"))) and False, timeout=15.0)
+        assert dev.repeated_status > 0
+        # without the check, the frozen frame is published again and again (same counts, fresh stamps)
+        assert len(published) <= 2  # at most the frames in flight when it froze
+    finally:
+        dev.close()

@@ -143,3 +143,34 @@ def test_fault_and_rate_options_are_checked(tmp_path: Path) -> None:
     t0 = time.monotonic()
     serve_fake("chassis", str(tmp_path / "c"), 0.2, 1.0, faults=["silence:0:0.1"])
     assert time.monotonic() - t0 < 30 and not (tmp_path / "c").is_symlink()
+
+
+def test_an_io_thread_that_outlives_unplug_keeps_its_descriptors_from_the_next_fake() -> None:
+    """unplug() waits 2 s for the I/O thread; on a loaded machine it may still be running then. Its
+    descriptors must stay open until it ends: closed under it, their numbers went to the next fake's
+    pty, and the old thread read that host's bytes."""
+    old = FakeChassis().start()
+    thread = old._thread
+    assert thread is not None
+    ends = (old._master, old._slave)
+    with old._lock:  # the I/O thread cannot finish its turn: unplug()'s join gives up after 2 s
+        old.unplug()
+        assert thread.is_alive()
+        new = FakeChassis().start()
+        assert {new._master, new._slave}.isdisjoint(ends)
+    try:
+        thread.join(10.0)
+        assert not thread.is_alive()
+        for fd in ends:  # closed by the old thread as it ended
+            assert fd is not None
+            with pytest.raises(OSError):
+                os.fstat(fd)
+        link = SerialLink(new.port)
+        try:
+            from trenchbot.plugins.sensors.chassis.driver import ChassisClient
+
+            assert ChassisClient(link, timeout=5.0).request_info().protocol == 1
+        finally:
+            link.close()
+    finally:
+        new.stop()

@@ -7,6 +7,10 @@ watchdog stays fed while the runtime is commanding, and sends zero speeds once n
 arrived for ``command_timeout_s`` (a host-side watchdog on top of the board's). ``stop()`` writes
 STOP at once from any state and never raises.
 
+A STATUS frame whose board time equals the last one's (a frozen controller repeating its last
+frame) is counted in ``repeated_status`` and not published; once only such frames have come for
+``status_timeout_s``, the device ends with :class:`~trenchbot.core.errors.DeviceTimeout`.
+
 Both watchdogs are counted and reported under ``chassis`` in the run's summary, each stall logged
 once: ``watchdog_stops`` when the host watchdog stopped a moving command (the controller went
 quiet), ``board_watchdog_stops`` when the board's STATUS raised its watchdog flag while the host
@@ -92,6 +96,7 @@ class SerialChassis(ThreadedDevice, Actuator):
         self.commands_sent = 0
         self.stops_sent = 0
         self.last_status: p.Status | None = None
+        self.repeated_status = 0  # STATUS frames whose board time did not move (not published)
         self.watchdog_stops = 0  # host watchdog: a moving command went stale
         self.board_watchdog_stops = 0  # the board's watchdog flag came up while the host was commanding motion
         self.watchdog_times: list[float] = []  # run clock of each stop, host or board
@@ -212,6 +217,15 @@ class SerialChassis(ThreadedDevice, Actuator):
                     try:
                         status = p.decode_status(frame)
                     except ProtocolError:
+                        continue
+                    if self.last_status is not None and status.board_ms == self.last_status.board_ms:
+                        # the board's clock did not move: a frozen controller repeating its last frame
+                        self.repeated_status += 1
+                        if time.monotonic() - last_status > c.status_timeout_s:
+                            raise DeviceTimeout(
+                                f"chassis {self.instance_id!r} on {c.port!r}: STATUS frames repeat board time "
+                                f"{status.board_ms} ms for {c.status_timeout_s:.1f} s (controller frozen?)"
+                            )
                         continue
                     self.last_status = status
                     tripped = bool(status.flags & p.FLAG_WATCHDOG)

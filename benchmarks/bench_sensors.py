@@ -60,7 +60,8 @@ def main() -> None:
 
         nodes = [stream[i : i + 5] for i in range(0, len(stream), 5)]
         peer = median_s(lambda: [rplidar._process_scan(raw) for raw in nodes], args.reps)
-        mine = p.NodeDecoder().feed(stream)
+        decoder = p.NodeDecoder()
+        mine = decoder.feed(stream) + decoder.flush()  # the last node waits for a successor
         theirs = [rplidar._process_scan(raw) for raw in nodes]
         agree = all((m.start, m.quality, m.angle_deg, m.distance_mm) == t for m, t in zip(mine, theirs, strict=True))
         print(f"peer  rplidar._process_scan     {peer * 1e3:8.1f} ms  {peer / n * 1e6:6.2f} us/node  "

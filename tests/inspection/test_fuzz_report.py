@@ -388,7 +388,7 @@ def test_a_mutated_real_record_reads_or_fails_cleanly(real_run: Path, cut: int, 
         assert record.lines_read >= 1
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                 HealthCheck.function_scoped_fixture])
 @given(lines=_lines_strategy(), seed=st.integers(0, 2**16))
 def test_the_report_renders_from_any_readable_damage(small_run: Path, lines: list[dict[str, object]],

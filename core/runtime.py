@@ -17,9 +17,13 @@ The loop runs at the mission's control rate on the profile's clock. Every tick:
    the observers on entering and leaving, and the summary's ``safety`` block counts the stops;
 4. otherwise the fusion policy (if any) computes the command, which the chassis executes.
 
-A control-input message (scan, depth image, IMU sample, odometry) from a device whose stamp is not
-newer than the last one from that device is dropped and counted (``safety.repeated_stamps_dropped``):
-a frozen driver that repeats its last message must not feed SLAM the same data twice.
+In a closed-loop run (a fusion policy and a chassis), a control-input message (scan, depth image,
+IMU sample, odometry) from a device whose stamp is not newer than the last one from that device is
+dropped and counted (``safety.repeated_stamps_dropped``): a frozen driver that repeats its last message
+must not feed SLAM the same data twice. An IMU
+sample or odometry message that no real sensor could produce (``InputGuard.implausible``: non-finite,
+beyond an IMU's full scale, an odometry jump faster than the robot) is dropped and counted too
+(``safety.invalid_dropped``): it is not fresh data, and the guard stops the robot when no valid one comes.
 """
 
 from __future__ import annotations
@@ -461,7 +465,8 @@ class Runtime:
             self._bus.publish("runtime", message)
 
     def _control_input(self, source: str, message: Message, *, from_device: bool) -> bool:
-        """Record the stamp of a control input; False for a device message to drop (a repeated stamp)."""
+        """Record the stamp of a control input; False for a device message to drop (a repeated stamp, an
+        implausible IMU or odometry reading; closed-loop runs only)."""
         name: str | None = None
         if isinstance(message, FusedScan):
             name = "fused_scan"
@@ -476,8 +481,18 @@ class Runtime:
         if name is None:
             return True
         stamp = stamp_of(message)
-        if from_device and not self.guard.is_new(name, source, stamp):
+        if not from_device or self.fusion is None or self.chassis is None:  # no closed loop: record only
+            self.guard.seen(name, source, stamp)
+            return True
+        if not self.guard.is_new(name, source, stamp):
             self.guard.repeated_dropped += 1
+            return False
+        problem = self.guard.implausible(source, message, self.profile.robot)
+        if problem is not None:
+            self.guard.invalid_dropped += 1
+            if self.guard.invalid_dropped == 1:
+                log.warning("%s: %s at t = %.3f s %s: dropped (counted in safety.invalid_dropped)",
+                            source, type(message).__name__, stamp, problem)
             return False
         self.guard.seen(name, source, stamp)
         return True

@@ -39,9 +39,13 @@ import logging
 import math
 import statistics
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+from trenchbot.core.messages import ImuSample, Message, WheelOdometry
+
+if TYPE_CHECKING:
+    from trenchbot.core.profile import RobotSpec
 
 log = logging.getLogger("trenchbot.safety")
 
@@ -51,6 +55,9 @@ DEFAULT_REQUIRED: tuple[InputName, ...] = ("pose", "scan", "fused_scan", "odomet
 
 #: ground-truth speed (m/s) under which the robot counts as at rest
 REST_SPEED = 0.005
+#: the largest full-scale ranges of MEMS IMUs such as the MPU6050 (2000 deg/s, 16 g): a reading beyond is garbage
+IMU_MAX_RATE = math.radians(2000.0) * 1.05
+IMU_MAX_ACCEL = 16 * 9.80665 * 1.05
 
 
 class SafetySpec(BaseModel):
@@ -124,6 +131,8 @@ class InputGuard:
         self.waiting_s = 0.0
         self._wait_start: float | None = None
         self.repeated_dropped = 0
+        self.invalid_dropped = 0  # device IMU / odometry messages no real sensor could produce
+        self._last_odometry: dict[str, WheelOdometry] = {}
         self._gt: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=1000)
         self._gt_seen = False
         self.fuses_depth = False  # a perception stage fuses depth into the scan (it falls back to the LIDAR)
@@ -157,6 +166,34 @@ class InputGuard:
         entry.stamp = stamp
         entry.messages += 1
         entry.stamps.append(stamp)
+
+    def implausible(self, source: str, message: Message, robot: RobotSpec) -> str | None:
+        """Why a device's IMU sample or odometry cannot be a real reading, or None (other messages: None).
+
+        IMU: a non-finite value, a rate beyond 2000 deg/s or a specific force beyond 16 g (5 % margin).
+        Odometry: a non-finite value, a speed beyond twice the robot's limits, or a pose that moved from the
+        last accepted one from ``source`` faster than twice ``max_linear_speed`` (plus 5 cm).
+        """
+        if isinstance(message, ImuSample):
+            g, a = message.angular_velocity, message.linear_acceleration
+            if not all(math.isfinite(v) for v in (*g, *a)):
+                return "has non-finite values"
+            if max(abs(v) for v in g) > IMU_MAX_RATE or math.sqrt(sum(v * v for v in a)) > IMU_MAX_ACCEL:
+                return "is beyond an IMU's full scale"
+            return None
+        if isinstance(message, WheelOdometry):
+            p = message.pose
+            if not all(math.isfinite(v) for v in (p.x, p.y, p.yaw, message.linear, message.angular)):
+                return "has non-finite values"
+            if abs(message.linear) > 2 * robot.max_linear_speed or abs(message.angular) > 2 * robot.max_angular_speed:
+                return "has a speed beyond twice the robot's limits"
+            last = self._last_odometry.get(source)
+            if last is not None:
+                dt = max(message.header.stamp - last.header.stamp, 0.0)
+                if math.hypot(p.x - last.pose.x, p.y - last.pose.y) > 2 * robot.max_linear_speed * dt + 0.05:
+                    return "jumps further than the robot can drive"
+            self._last_odometry[source] = message
+        return None
 
     def stamps(self) -> dict[str, float]:
         return {name: entry.stamp for name, entry in self.inputs.items()}
@@ -280,6 +317,7 @@ class InputGuard:
             "waiting_at_end": self.waiting,
             "max_travel_on_stale_m": round(max(travels), 4) if travels else (0.0 if self._gt_seen else None),
             "repeated_stamps_dropped": self.repeated_dropped,
+            "invalid_dropped": self.invalid_dropped,
             "stops": [s.as_dict() for s in self.stops[:20]],
             "inputs": inputs,
             "notes": notes,

@@ -136,6 +136,40 @@ def test_travel_on_stale_data_is_measured_on_ground_truth_from_the_last_fresh_st
     assert stop.at_rest == pytest.approx(7.52)
 
 
+@pytest.mark.parametrize(("gyro", "accel", "why"), [
+    ((0.1, math.nan, 0.0), (0.0, 0.0, 9.8), "non-finite"),
+    ((0.0, 0.0, 0.0), (math.inf, 0.0, 9.8), "non-finite"),
+    ((0.0, 0.0, -40.0), (0.0, 0.0, 9.8), "full scale"),
+    ((0.0, 0.0, 0.0), (0.0, -170.0, 9.8), "full scale"),
+    ((0.0, 0.0, 30.0), (100.0, 0.0, 9.8), None),
+])
+def test_implausible_imu_samples(gyro: tuple[float, float, float], accel: tuple[float, float, float],
+                                 why: str | None) -> None:
+    from trenchbot.core.profile import RobotSpec
+
+    problem = InputGuard().implausible("imu", ImuSample(Header(1.0, "imu"), gyro, accel), RobotSpec())
+    assert (problem is None) if why is None else (why in str(problem))
+
+
+def test_implausible_odometry_jumps_and_speeds() -> None:
+    from trenchbot.core.messages import WheelOdometry
+    from trenchbot.core.profile import RobotSpec
+
+    guard, robot = InputGuard(), RobotSpec()
+
+    def odom(t: float, x: float, v: float = 0.2, yaw: float = 0.0) -> WheelOdometry:
+        return WheelOdometry(Header(t, "odom"), Pose2D(x, 0.0, yaw), v, 0.0)
+
+    assert guard.implausible("chassis", odom(1.0, 0.2), robot) is None
+    assert guard.implausible("chassis", odom(1.02, 0.204), robot) is None
+    assert "jumps" in str(guard.implausible("chassis", odom(1.04, 3.7e5), robot))
+    assert "speed" in str(guard.implausible("chassis", odom(1.04, 0.208, v=-2e6), robot))
+    assert "non-finite" in str(guard.implausible("chassis", odom(1.04, 0.208, yaw=math.nan), robot))
+    assert guard.implausible("chassis", odom(1.04, 0.208), robot) is None  # against the last accepted one
+    assert guard.implausible("chassis", odom(6.04, 1.2), robot) is None  # 5 s later, 1 m on: possible
+    assert guard.implausible("other", odom(6.06, 50.0), robot) is None  # another source has its own history
+
+
 # --------------------------------------------------------------------------- the runtime with scripted devices
 
 
@@ -391,18 +425,30 @@ def assert_stopped_and_resumed(summary: dict[str, Any], at_s: float, for_s: floa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("device", "kind", "at_s", "for_s", "seed", "inputs"), [
-    ("lidar", "silence", 7.3, 2.2, 0, {"scan", "fused_scan", "pose"}),
-    ("lidar", "freeze", 11.65, 1.4, 2, {"scan", "fused_scan", "pose"}),
-    ("imu", "silence", 9.13, 2.2, 1, {"imu"}),
-    ("chassis", "silence", 6.1, 3.05, 3, {"odometry"}),
+@pytest.mark.parametrize(("device", "fault", "seed", "inputs"), [
+    ("lidar", {"kind": "silence", "at_s": 7.3, "for_s": 2.2}, 0, {"scan", "fused_scan", "pose"}),
+    ("lidar", {"kind": "freeze", "at_s": 11.65, "for_s": 1.4}, 2, {"scan", "fused_scan", "pose"}),
+    ("imu", {"kind": "silence", "at_s": 9.13, "for_s": 2.2}, 1, {"imu"}),
+    ("chassis", {"kind": "silence", "at_s": 6.1, "for_s": 3.05}, 3, {"odometry"}),
+    # every sample implausible (NaN, inf, beyond full scale): as good as silent
+    ("imu", {"kind": "garbage", "at_s": 8.22, "for_s": 1.6, "rate": 1.0}, 5, {"imu"}),
 ])
 def test_bench_nav_stops_on_a_dead_input_and_reaches_the_goal(
-    device: str, kind: str, at_s: float, for_s: float, seed: int, inputs: set[str]
+    device: str, fault: dict[str, Any], seed: int, inputs: set[str]
 ) -> None:
-    summary = bench_nav({device: [{"kind": kind, "at_s": at_s, "for_s": for_s}]}, seed=seed)
-    assert_stopped_and_resumed(summary, at_s, for_s, inputs)
-    assert summary["faults"][device]["episodes"] == [{"kind": kind, "at_s": at_s, "for_s": for_s}]
+    summary = bench_nav({device: [fault]}, seed=seed)
+    assert_stopped_and_resumed(summary, fault["at_s"], fault["for_s"], inputs)
+    (episode,) = summary["faults"][device]["episodes"]
+    assert episode == {"kind": fault["kind"], "at_s": fault["at_s"], "for_s": fault["for_s"]}
+
+
+@pytest.mark.slow
+def test_bench_nav_drops_implausible_imu_samples_and_goes_on() -> None:
+    summary = bench_nav({"imu": [{"kind": "garbage", "at_s": 5.4, "for_s": 3.3, "rate": 0.2}]}, seed=6)
+    assert summary["success"] is True and summary["collisions"] == 0
+    safety = summary["safety"]
+    assert safety["stale_input_stops"] == 0
+    assert safety["invalid_dropped"] > 300  # of 660 samples, each with six values corrupted at 20 %
 
 
 @pytest.mark.slow

@@ -511,7 +511,9 @@ def test_the_inspection_record_holds_the_waits(tmp_path: Any) -> None:
     overrides = ["mission.duration_s=8", "devices.lidar.params.faults=[{kind: silence, at_s: 4.35, for_s: 1.2}]"]
     summary = Runtime(load_profile("bench", overrides), output_dir=tmp_path).run().as_dict()
     assert summary["status"] == "completed", summary["error"]
-    assert summary["safety"]["stale_input_stops"] == 1
+    safety = summary["safety"]
+    assert safety["stale_input_stops"] == 1  # the inspection mission obeys the same guard
+    assert safety["stops"][0]["stopped_s"] == pytest.approx(4.6) and safety["max_travel_on_stale_m"] < 0.10
     record = read_record(tmp_path)
     assert [(line["t"], line["waiting"]) for line in record.sensors] == [(pytest.approx(4.6), True),
                                                                           (pytest.approx(5.6), False)]

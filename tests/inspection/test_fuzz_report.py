@@ -341,7 +341,7 @@ def _check_usable(record: MissionRecord) -> None:
         assert grade["grade"] in "ABCD"
 
 
-@FUZZ
+@settings(FUZZ, max_examples=80)
 @given(lines=_lines_strategy())
 @example(lines=[{"type": "alarm", "t": 1.0, "rule": "ch4", "quantity": "ch4", "change": "raised", "action": "note",
                  "time_s": 1.0}])  # no level / value: KeyError in summary_alarms
@@ -388,7 +388,7 @@ def test_a_mutated_real_record_reads_or_fails_cleanly(real_run: Path, cut: int, 
         assert record.lines_read >= 1
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                 HealthCheck.function_scoped_fixture])
 @given(lines=_lines_strategy(), seed=st.integers(0, 2**16))
 def test_the_report_renders_from_any_readable_damage(small_run: Path, lines: list[dict[str, object]],

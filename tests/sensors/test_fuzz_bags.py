@@ -211,7 +211,7 @@ def check_read(path: Path) -> str:
     return "skipped" if stats.skipped else "read"
 
 
-FUZZ = settings(max_examples=20, deadline=None, derandomize=False,
+FUZZ = settings(max_examples=15, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 

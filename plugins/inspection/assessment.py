@@ -15,6 +15,13 @@ Method (documented in docs/inspection.md; every number is a parameter of :class:
    (``weights``); the grade is A (good), B (fair), C (poor) or D (bad) from ``grade_bounds``.
    With ``worst_case_floor`` a segment whose worst level was notice / warning / danger is graded
    at least B / C / D, so a weighted mean never hides one dangerous quantity.
+
+One code path grades a run: :func:`graded_reading` says which reading (as the monitor emits it
+and the record stores it) counts, and :func:`compute_grades` grades them. The monitor's
+``summary.json`` and ``trenchbot report`` both call the two, so they always agree. A reading counts
+when its value and chainage are finite and it is not marked ``graded: false`` (an IR hot spot seen
+too far away to place, tagged ``far``, or not placed at all, is not graded: its chainage is the
+robot's, metres from the spot).
 """
 
 from __future__ import annotations
@@ -79,6 +86,37 @@ class Reading:
     quantity: str
     value: float
     chainage_m: float
+
+
+def graded_reading(fields: Mapping[str, Any]) -> Reading | None:
+    """The :class:`Reading` a reading record (``quantity``, ``value``, ``chainage_m``...) contributes to
+    the grades, or None when it does not count (no finite value or chainage, ``graded: false`` or
+    ``far: true``)."""
+    if fields.get("graded") is False or fields.get("far") is True:
+        return None
+    quantity, value, chainage = fields.get("quantity"), fields.get("value"), fields.get("chainage_m")
+    if quantity is None or isinstance(value, bool) or isinstance(chainage, bool):
+        return None
+    try:
+        v, ch = float(value), float(chainage)
+    except (TypeError, ValueError):
+        return None
+    if not (math.isfinite(v) and math.isfinite(ch)):
+        return None
+    return Reading(getattr(quantity, "value", str(quantity)), v, ch)
+
+
+def compute_grades(
+    readings: Iterable[Reading],
+    *,
+    rules: Mapping[str, AlarmRule] | None = None,
+    config: GradingConfig | None = None,
+    alarm_chainages: Sequence[float] = (),
+    extent_m: float | None = None,
+) -> list[dict[str, Any]]:
+    """The grades of a run as written to ``summary.json`` and shown in ``report.html``."""
+    return [g.as_dict() for g in grade_segments(readings, rules=rules, config=config,
+                                                alarm_chainages=alarm_chainages, extent_m=extent_m)]
 
 
 @dataclass

@@ -57,7 +57,7 @@ from trenchbot.plugins.inspection.alarms import (
     build_rules,
     summary_alarms,
 )
-from trenchbot.plugins.inspection.assessment import GradingConfig, Reading, grade_segments
+from trenchbot.plugins.inspection.assessment import GradingConfig, Reading, compute_grades, graded_reading
 from trenchbot.plugins.inspection.hotspot import locate_hot_spot, locate_with_depth
 from trenchbot.plugins.inspection.record import RECORD_DIR, RecordWriter
 from trenchbot.plugins.inspection.route import Route
@@ -363,8 +363,12 @@ class InspectionMonitor(Observer):
             extra.update(robot_chainage_m=ch)
             x, y, ch = at[0], at[1], self.route.chainage(*at)
         self.latest[quantity.value] = (t, value)
-        if ch is not None and math.isfinite(value) and alarm:
-            self.readings.append(Reading(quantity.value, float(value), ch))
+        if not alarm:
+            extra["graded"] = False  # neither alarmed on nor graded (a hot spot not placed near enough)
+        fields = {"quantity": quantity.value, "value": value, "chainage_m": ch, **extra}
+        graded = graded_reading(fields)  # the report grades the record through the same test
+        if graded is not None:
+            self.readings.append(graded)
         self._emit(
             "reading", t, quantity=quantity.value, value=value, x=x, y=y, chainage_m=ch, source=source,
             state=self.mission_state, **extra,
@@ -497,8 +501,7 @@ class InspectionMonitor(Observer):
 
     def grades(self) -> list[dict[str, Any]]:
         alarm_ch = [e.chainage_m for e in self.events if e.change == "raised" and e.chainage_m is not None]
-        return [g.as_dict() for g in grade_segments(self.readings, rules=self.rules, config=self.grading,
-                                                    alarm_chainages=alarm_ch)]
+        return compute_grades(self.readings, rules=self.rules, config=self.grading, alarm_chainages=alarm_ch)
 
     def summary_fields(self) -> dict[str, Any]:
         """``alarms`` and ``grades`` for summary.json."""

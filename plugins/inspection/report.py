@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from trenchbot.core.fileio import atomic_savefig, atomic_write_text
 from trenchbot.plugins.inspection.alarms import AlarmRule, summary_alarms
-from trenchbot.plugins.inspection.assessment import GRADE_MEANING, Reading, grade_segments
+from trenchbot.plugins.inspection.assessment import GRADE_MEANING, compute_grades, graded_reading
 from trenchbot.plugins.inspection.record import MissionRecord, read_record
 
 LEVEL_COLOURS = {"notice": "#d4a017", "warning": "#e07000", "danger": "#c00000", None: "#555555"}
@@ -84,15 +84,13 @@ def _rules(record: MissionRecord) -> dict[str, AlarmRule]:
 
 
 def record_grades(record: MissionRecord) -> list[dict[str, Any]]:
+    """The grades of a recorded run: the readings that count (:func:`graded_reading`) through
+    :func:`compute_grades`, the code path the monitor uses for ``summary.json``."""
     rules = _rules(record)
     grading = record.grading()
-    readings = [
-        Reading(r["quantity"], r["value"], r["chainage_m"])
-        for r in record.readings
-        if r.get("chainage_m") is not None and r.get("value") is not None
-    ]
+    readings = [g for g in (graded_reading(r) for r in record.readings) if g is not None]
     alarm_ch = [a["chainage_m"] for a in record.alarms if a.get("change") == "raised" and a.get("chainage_m") is not None]
-    return [g.as_dict() for g in grade_segments(readings, rules=rules, config=grading, alarm_chainages=alarm_ch)]
+    return compute_grades(readings, rules=rules, config=grading, alarm_chainages=alarm_ch)
 
 
 # --------------------------------------------------------------------------- figures

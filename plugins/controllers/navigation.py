@@ -99,11 +99,14 @@ def pad_to_include(grid: OccupancyGrid, x: float, y: float, *, margin: float) ->
     return OccupancyGrid(res, origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
 
-def camera_view(stage: object, scan: LaserScan) -> tuple[np.ndarray | None, np.ndarray | None]:
+def camera_view(
+    stage: object, scan: LaserScan, pseudo_laser: object = None
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """What the depth camera contributed to ``scan`` when it is the output of the fusion ``stage``
-    (``scan-fusion``): the slots it filled (held returns) and its own ranges on every slot (nan where it
-    saw nothing: the see-through rays), or (None, None) for a scan that is not the stage's latest.
-    The ranges are the pseudo scan the stage fused (same slot layout, within its max_pseudo_age_s)."""
+    (``scan-fusion``): the slots it filled (held returns) and its own ranges on every slot (the
+    see-through rays: nan where it did not look, +inf where the ``pseudo_laser`` stage saw the slot
+    free), or (None, None) for a scan that is not the stage's latest. The ranges are the pseudo scan
+    the stage fused (same slot layout, within its max_pseudo_age_s)."""
     last = getattr(stage, "last", None)
     if not isinstance(last, FusedScan) or last.scan is not scan or last.source.shape != scan.ranges.shape:
         return None, None
@@ -116,7 +119,13 @@ def camera_view(stage: object, scan: LaserScan) -> tuple[np.ndarray | None, np.n
         or abs(pseudo.angle_min - scan.angle_min) > 1e-6 or abs(pseudo.angle_increment - scan.angle_increment) > 1e-9
     ):
         return held, None
-    return held, np.where(pseudo.valid_mask, pseudo.ranges, np.nan).astype(np.float64)
+    ranges = np.where(pseudo.valid_mask, pseudo.ranges, np.nan).astype(np.float64)
+    free = getattr(pseudo_laser, "free_slots", None)
+    if isinstance(free, np.ndarray) and free.shape == ranges.shape and getattr(pseudo_laser, "free_stamp", None) == (
+        pseudo.header.stamp
+    ):
+        ranges[free & np.isnan(ranges)] = np.inf
+    return held, ranges
 
 
 class NavigationConfig(PluginConfig):
@@ -349,7 +358,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         slots held and its view clearing held cells beyond its blind range (obstacle_layer docstring)."""
         sensor = pose.compose(self.sensor_mount(scan.header.frame_id))
         stage = self.context.instances.get(self.config.scan_fusion or "")
-        held, see_through = camera_view(stage, scan)
+        held, see_through = camera_view(stage, scan, self.context.instances.get(self.config.pseudo_laser or ""))
         if see_through is not None:
             stamp = float(getattr(getattr(stage, "pseudo", None), "header", Header(math.nan, "")).stamp)
             if stamp == self._see_through_stamp:
@@ -393,7 +402,10 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
             self._finish(t, success=True)
             return stop
         self.obstacles = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range)
-        self.new_near = self.new_obstacles(self.obstacles)  # the guard keeps stop_distance from these
+        # the guard keeps stop_distance from these: new obstacles, and what only the depth camera sees (the
+        # SLAM map may hold it, from the fused scans it registers, and the path takes no margin from it)
+        held = self.layer.occupied_points((pose.x, pose.y), self.config.obstacle_range, held_only=True)
+        self.new_near = np.vstack((self.new_obstacles(self.obstacles), held))
         arrived = self._approach is None and self._at_substitute(pose, inputs.velocity)
         if self._goal_lost or (arrived and not self._goal_ahead(pose)):
             self._wait_for_goal(t)
@@ -664,8 +676,9 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         return OccupancyGrid(grid.resolution, grid.origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
     def _burn_obstacles(self, grid: OccupancyGrid, frame: Pose2D) -> OccupancyGrid:
-        """The grid with the layer's new obstacles marked occupied (for a replan around them)."""
-        new = self.new_obstacles(self.layer.occupied_points())
+        """The grid with the layer's new obstacles, and what only the depth camera sees (the grid may hold
+        it in part, from the fused scans SLAM registers), marked occupied (for a replan around them)."""
+        new = np.vstack((self.new_obstacles(self.layer.occupied_points()), self.layer.occupied_points(held_only=True)))
         data = grid.data.copy()
         if len(new):
             local = to_body(new, frame)

@@ -18,8 +18,9 @@ it. They clear only beyond ``held_blind`` (the camera's blind range: no pixel is
 its minimum depth, 0.6 m for the Astra, so a ray through a nearer cell saw nothing there): a cable
 0.5 m in front of the camera, on the ray to a bracket 1.5 m away, stays. ``see_through`` adds the
 camera's view of slots where the fused scan kept the LIDAR's return: the camera saw the obstacle
-band free up to its own return there, so held cells on the way are cleared (its return marks
-nothing: the LIDAR's does).
+band free up to its own return there (``+inf``: no obstacle at all along the slot, cleared up to
+``max_clear_range``), so held cells on the way are cleared (its return marks nothing: the
+LIDAR's does).
 
 The grid is a square window of ``size_m`` centred on the robot, aligned to the global cell
 lattice (cell (i, j) covers [i, i+1) * resolution), and shifted as the robot moves.
@@ -202,7 +203,7 @@ class ObstacleLayer:
             if held is not None:
                 taken = held & valid
             with np.errstate(invalid="ignore"):
-                extra_use = np.isfinite(extra) & (extra > 0) & ~taken
+                extra_use = (np.isfinite(extra) & (extra > 0) | np.isposinf(extra)) & ~taken
             beam_angles = np.concatenate((beam_angles, scan.angles[extra_use]))
             ranges = np.concatenate((ranges, extra[extra_use]))
             held_beams = np.concatenate((held_beams, np.ones(int(extra_use.sum()), dtype=np.bool_)))
@@ -215,11 +216,13 @@ class ObstacleLayer:
         if held_origin is not None and held_beams.any():
             # the held returns as points, re-aimed from the camera: the LIDAR-frame ray from the robot's
             # centre crosses cells the camera's line of sight does not (a thin arm's, on the way past it)
-            k = np.nonzero(held_beams)[0]
-            hx, hy = ox[k] + cos[k] * ranges[k], oy[k] + sin[k] * ranges[k]
             c0, s0 = math.cos(sensor_pose.yaw), math.sin(sensor_pose.yaw)
             cx = sensor_pose.x + c0 * held_origin[0] - s0 * held_origin[1]
             cy = sensor_pose.y + s0 * held_origin[0] + c0 * held_origin[1]
+            endless = np.nonzero(held_beams & np.isposinf(ranges))[0]  # seen free along the bearing: same direction
+            ox[endless], oy[endless] = cx, cy
+            k = np.nonzero(held_beams & np.isfinite(ranges))[0]
+            hx, hy = ox[k] + cos[k] * ranges[k], oy[k] + sin[k] * ranges[k]
             length = np.hypot(hx - cx, hy - cy)
             ok = length > 1e-6
             k = k[ok]
@@ -227,6 +230,7 @@ class ObstacleLayer:
             cos[k], sin[k] = (hx[ok] - cx) / length[ok], (hy[ok] - cy) / length[ok]
             ranges = ranges.copy()
             ranges[k] = length[ok]
+            k = np.concatenate((k, endless))
             if held_blind > 0:
                 # depth is measured along the camera's axis: a ray at angle a off it reaches depth d at d / cos a
                 axial = np.maximum(cos[k] * c0 + sin[k] * s0, 0.05)
@@ -250,9 +254,15 @@ class ObstacleLayer:
         fresh = ((self.stamp - self.last_hit) <= self.persistence_s) | held
         return (self.logodds >= self.threshold) & fresh
 
-    def occupied_points(self, centre: tuple[float, float] | None = None, radius: float | None = None) -> FloatArray:
-        """Centres of the occupied cells, in the map frame (optionally within ``radius`` of ``centre``)."""
-        rows, cols = np.nonzero(self.occupied_mask())
+    def occupied_points(
+        self, centre: tuple[float, float] | None = None, radius: float | None = None, *, held_only: bool = False
+    ) -> FloatArray:
+        """Centres of the occupied cells, in the map frame (optionally within ``radius`` of ``centre``;
+        ``held_only``: only the cells a held beam, the depth camera, has hit)."""
+        mask = self.occupied_mask()
+        if held_only:
+            mask &= np.isfinite(self.held_hit)
+        rows, cols = np.nonzero(mask)
         res = self.resolution
         pts = np.column_stack(((cols + self.origin[0] + 0.5) * res, (rows + self.origin[1] + 0.5) * res))
         if centre is not None and radius is not None and len(pts):

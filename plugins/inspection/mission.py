@@ -23,7 +23,17 @@ States: ``idle``, ``driving``, ``at_checkpoint``, ``avoiding``, ``alarm_hold``, 
   (``navigation_type`` + ``navigation_params``). Its ``mode == "avoid"`` shows as ``avoiding``.
   Without a delegate a built-in route follower (pure pursuit on the route with a stop for
   anything in the path ahead, shown as ``avoiding`` while blocked) drives, so the mission also
-  runs on the loopback devices.
+  runs on the loopback devices. Its commands pass the same
+  :class:`~trenchbot.plugins.controllers.safety.SafetyGuard` as the fusion policies', against an
+  :class:`~trenchbot.plugins.controllers.obstacle_layer.ObstacleLayer` of the scans (the depth
+  camera's returns held until it sees them free).
+- **Overhead obstacles** (what only the depth camera sees, such as a cable hanging across the
+  channel between the LIDAR plane and the robot's top): when a leg ends blocked by one (the
+  delegate's ``blocked_by``), or the built-in follower is stopped before one, the mission records
+  "blocked by an overhead obstacle at X m" (X: the obstacle's chainage) in its transitions, the
+  monitor's record and ``mission.blocked`` in the summary, then does ``on_overhead_obstacle``:
+  ``return-to-start`` (default: a cable does not move away by itself), ``wait`` (retry the leg every
+  ``leg_retry_s``, as for any failed leg) or ``abort``.
 """
 
 from __future__ import annotations
@@ -102,6 +112,22 @@ class InspectionMission(FusionPolicy):
         lookahead_m: float = Field(0.6, gt=0)
         stop_distance_m: float = Field(0.3, gt=0, description="built-in follower: stop for obstacles this near")
         centre_on_walls: bool = Field(True, description="built-in follower: steer by the trench walls in the scan")
+        on_overhead_obstacle: Literal["return-to-start", "wait", "abort"] = Field(
+            "return-to-start", description="blocked by an obstacle only the depth camera sees (a hanging cable): "
+            "return to the start (skipping the checkpoints beyond), wait (retry the leg every leg_retry_s, up to "
+            "leg_retries), or abort",
+        )
+        scan_fusion: str | None = Field(
+            "scan-fusion", description="built-in follower: instance id of the LIDAR/depth fusion stage (which slots "
+            "the depth camera filled: held in its obstacle layer)",
+        )
+        pseudo_laser: str | None = Field(
+            "pseudo-laser", description="built-in follower: instance id of the pseudo-laser stage (the camera's "
+            "blind range)",
+        )
+        guard_stop_distance_m: float = Field(
+            0.15, ge=0, description="built-in follower: the safety guard stops this far before an obstacle ahead, m"
+        )
 
     config: Config
 
@@ -148,6 +174,9 @@ class InspectionMission(FusionPolicy):
         self._finished: float | None = None
         self.nav: FusionPolicy | None = None
         self._own_nav = False
+        self.blocked: list[dict[str, Any]] = []  # overhead obstacles that ended a leg
+        self._follower_blocked = False
+        self._setup_follower_guard()
         if c.navigation_type:
             from trenchbot.core.registry import default_registry
 
@@ -159,6 +188,20 @@ class InspectionMission(FusionPolicy):
             self.context.instances.setdefault(nav_id, self.nav)
             self._own_nav = True
             self.nav.configure()
+
+    def _setup_follower_guard(self) -> None:
+        """The built-in follower's safety guard and obstacle layer (as the fusion policies have them)."""
+        from trenchbot.plugins.controllers.limits import MotionLimits
+        from trenchbot.plugins.controllers.obstacle_layer import ObstacleLayer
+        from trenchbot.plugins.controllers.safety import SafetyGuard
+
+        robot = self.context.robot
+        self.guard = SafetyGuard(length=robot.length, width=robot.width, limits=MotionLimits.from_robot(robot),
+                                 margin=0.02, front_margin=self.config.guard_stop_distance_m)
+        self.layer = ObstacleLayer()
+        depth = robot.mount("depth") if "depth" in robot.sensors else None
+        self._camera = (depth.x, depth.y) if depth is not None else (0.0, 0.0)
+        self._see_through_stamp = math.nan
 
     def _checkpoints(self) -> list[CheckpointSpec]:
         c = self.config
@@ -406,6 +449,14 @@ class InspectionMission(FusionPolicy):
                     return self._arrived(t, cp, at_start)
                 failure = getattr(self.nav, "failure", None) or "navigation failed"
                 self._close_leg()
+                blocked = getattr(self.nav, "blocked_by", None)
+                if isinstance(blocked, dict) and "x" in blocked and "y" in blocked:
+                    origin = getattr(self.nav, "origin", None)
+                    point = Pose2D(float(blocked["x"]), float(blocked["y"]), 0.0)
+                    if isinstance(origin, Pose2D):
+                        point = origin.inverse().compose(point)  # planning frame -> SLAM map frame
+                    if self._overhead_block(t, point.x, point.y):
+                        return VelocityCommand(t, 0.0, 0.0)
                 if self._leg_failures < self.config.leg_retries:
                     self._leg_failures += 1
                     self.leg_retries_used += 1
@@ -424,6 +475,27 @@ class InspectionMission(FusionPolicy):
         elif not avoiding and self.mission_state is MissionState.AVOIDING:
             self._transition(self._resume_state, "path clear")
         return command
+
+    def _overhead_block(self, t: float, x: float, y: float) -> bool:
+        """Blocked by an overhead obstacle at (x, y) (SLAM map frame): record it and do
+        ``on_overhead_obstacle``. True when that ends the leg here (return or abort), False to wait."""
+        at = self.route.chainage(x, y)
+        message = f"blocked by an overhead obstacle at {at:.2f} m"
+        what = self.config.on_overhead_obstacle
+        self.blocked.append({"t": round(t, 3), "chainage_m": round(at, 3), "x": round(x, 3), "y": round(y, 3),
+                             "action": what, "message": message})
+        log.warning("%s (%s)", message, what)
+        if what == "abort":
+            self._transition(MissionState.ABORTED, message)
+            return True
+        if what == "return-to-start" and self._resume_state is not MissionState.RETURNING:
+            self._skip_checkpoints_beyond(-math.inf, message)
+            self._start_return(message)
+            return True
+        if self.monitor is not None:
+            self.monitor.log_state(t, self.mission_state.value, self.mission_state.value, f"{message}: waiting",
+                                   self._chainage)
+        return False
 
     def _arrived(self, t: float, cp: CheckpointSpec | None, at_start: bool) -> VelocityCommand:
         self._leg_failures = 0
@@ -480,6 +552,7 @@ class InspectionMission(FusionPolicy):
         v = min(speed, max(0.05, 0.8 * remaining))
         if abs(heading_err) > 1.2:  # facing the wrong way (the turn for the way back): turn on the spot
             return VelocityCommand(t, 0.0, math.copysign(min(robot.max_angular_speed, 0.6), heading_err)), False
+        obstacles = self._update_layer(inputs)
         blocked = self._blocked(inputs)
         if blocked:
             return VelocityCommand(t, 0.0, 0.0), True
@@ -492,7 +565,58 @@ class InspectionMission(FusionPolicy):
             err = wrap_angle(math.atan2(goal[1] - pose.y, goal[0] - pose.x) - pose.yaw)
         curvature = 2.0 * math.sin(err) / max(c.lookahead_m, 1e-6)
         w = max(-robot.max_angular_speed, min(robot.max_angular_speed, v * curvature))
-        return VelocityCommand(t, v * math.cos(err), w), False
+        command, reason = self.guard.filter(t, pose, VelocityCommand(t, v * math.cos(err), w), obstacles)
+        if reason != "imminent collision":
+            self._follower_blocked = False
+            return command, False
+        point = self._overhead_ahead(pose)
+        if point is not None and not self._follower_blocked:
+            self._follower_blocked = True
+            self._overhead_block(t, float(point[0]), float(point[1]))
+        return command, True
+
+    def _update_layer(self, inputs: ControlInput) -> np.ndarray:
+        """Fuse the latest scan into the follower's obstacle layer; the occupied points within 3 m (SLAM map frame)."""
+        from trenchbot.plugins.controllers.geometry import mount_pose
+        from trenchbot.plugins.controllers.navigation import camera_view
+
+        pose, scan = inputs.pose, inputs.scan
+        if scan is not None:
+            frame = scan.header.frame_id
+            mount = Pose2D() if frame.startswith("base_link") else mount_pose(self.context.robot.mount("lidar"))
+            stage = self.context.instances.get(self.config.scan_fusion or "")
+            pseudo_laser = self.context.instances.get(self.config.pseudo_laser or "")
+            held, see_through = camera_view(stage, scan, pseudo_laser)
+            pseudo = getattr(stage, "pseudo", None)
+            stamp = float(pseudo.header.stamp) if see_through is not None and pseudo is not None else math.nan
+            if stamp == self._see_through_stamp:
+                see_through = None
+            elif see_through is not None:
+                self._see_through_stamp = stamp
+            blind = getattr(pseudo_laser, "blind_range_m", None)
+            self.layer.update(pose.compose(mount), scan, held=held,
+                              held_origin=self._camera if held is not None else None,
+                              held_blind=float(blind) if isinstance(blind, int | float) else 0.6,
+                              see_through=see_through)
+        return self.layer.occupied_points((pose.x, pose.y), 3.0)
+
+    def _overhead_ahead(self, pose: Pose2D) -> np.ndarray | None:
+        """The nearest held (depth-camera-only) obstacle point in the body's lane within 1 m ahead, or None."""
+        layer = self.layer
+        rows, cols = np.nonzero(layer.occupied_mask() & np.isfinite(layer.held_hit))
+        if len(rows) == 0:
+            return None
+        res = layer.resolution
+        pts = np.column_stack(((cols + layer.origin[0] + 0.5) * res, (rows + layer.origin[1] + 0.5) * res))
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
+        ahead, side = c * dx + s * dy, -s * dx + c * dy
+        robot = self.context.robot
+        lane = (ahead > 0) & (ahead < robot.length / 2 + 1.0) & (np.abs(side) < robot.width / 2 + 0.05)
+        if not lane.any():
+            return None
+        k = np.nonzero(lane)[0]
+        return pts[k[int(np.argmin(ahead[k]))]]
 
     def _centre_line(self, inputs: ControlInput) -> tuple[float, float] | None:
         """The trench centre line (slope, offset) in the robot frame from walls on both sides of the scan."""
@@ -555,6 +679,7 @@ class InspectionMission(FusionPolicy):
             "checkpoints_total": len(self.checkpoints),
             "flooded_from_m": self.flooded_from,
             "alarm_actions": len(self.alarm_actions),
+            "overhead_blocks": len(self.blocked),
             "transitions": len(self.transitions),
         }
         if legs:
@@ -590,6 +715,7 @@ class InspectionMission(FusionPolicy):
             "checkpoints_skipped": list(self.skipped_checkpoints),
             "flooded_from_m": self.flooded_from,
             "alarm_actions": list(self.alarm_actions),
+            "blocked": list(self.blocked),
             "transitions": list(self.transitions),
         }
         return out

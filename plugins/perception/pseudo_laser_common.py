@@ -82,6 +82,8 @@ class PseudoLaserBase(Perception):
         self.frames_with_attitude = 0
         self.last_time_ms = 0.0
         self.blind_range_m: float | None = None  # set by convert: see blind_range
+        self.free_slots: np.ndarray | None = None  # set by convert: see seen_free
+        self.free_stamp: float | None = None
 
     # ------------------------------------------------------------------ runtime
 
@@ -125,11 +127,29 @@ class PseudoLaserBase(Perception):
         ranges = self.ranges_from_depth(image, roll, pitch)
         self.frames += 1
         self.blind_range_m = self.blind_range(image)
+        self.free_slots = self.seen_free(image, ranges)
+        self.free_stamp = image.header.stamp
         scan = self.layout.empty_scan(
             Header(image.header.stamp, self.config.frame_id), range_min=0.0, range_max=self.max_output_range(image)
         )
         scan.ranges = ranges
         return scan
+
+    def seen_free(self, image: DepthImage, ranges: np.ndarray) -> np.ndarray:
+        """Per slot: the camera looked along it (a column of valid pixels lies on its bearing) and found
+        nothing in the obstacle band (its range is nan). The scan itself keeps nan there (no return); an
+        obstacle layer may take these slots as seen free beyond the blind range."""
+        k = image.intrinsics
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(image.depth) & (image.depth >= image.range_min) & (image.depth <= image.range_max)
+        cols = np.nonzero(valid.any(axis=0))[0]
+        free = np.zeros(self.layout.count, dtype=bool)
+        if len(cols) == 0:
+            return free
+        bearing = math.radians(self.mount.yaw_deg) + np.arctan2(-(cols - k.cx), k.fx)  # optical x is to the right
+        slots = np.floor((bearing - self.layout.angle_min) / self.layout.increment + 0.5).astype(np.int64)
+        free[slots % self.layout.count] = True
+        return free & np.isnan(ranges)
 
     def blind_range(self, image: DepthImage) -> float:
         """Depth along the camera's axis (m) inside which it cannot see the whole obstacle band

@@ -9,12 +9,43 @@ returned, then the next ``read`` raises that error (always a
 from __future__ import annotations
 
 import threading
+import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from trenchbot.core.errors import DeviceError, TrenchbotError
 from trenchbot.core.kinds import Device
 from trenchbot.core.messages import Message, stamp_of
+
+
+class ObservedTimer:
+    """How long a polling loop has waited, counting each step between two :meth:`tick` calls as at most
+    ``max_step`` seconds.
+
+    Drivers time out devices that stop talking. Time during which the polling thread itself did not
+    run (a loaded machine, another thread holding the GIL) is not evidence against the device: a
+    real device's bytes wait in the kernel, and an in-process fake stood still with the driver. So a
+    step longer than ``max_step`` (a few polling periods) counts as ``max_step``; a device that is
+    really silent is still declared dead after the timeout of polling that saw nothing.
+    """
+
+    def __init__(self, max_step: float, clock: Callable[[], float] = time.monotonic) -> None:
+        if max_step <= 0:
+            raise ValueError("max_step must be positive")
+        self.max_step = max_step
+        self.clock = clock
+        self.reset()
+
+    def reset(self) -> None:
+        self.elapsed = 0.0
+        self._last = self.clock()
+
+    def tick(self) -> float:
+        """Add the time since the last call (at most ``max_step``); returns the total."""
+        now = self.clock()
+        self.elapsed += min(now - self._last, self.max_step)
+        self._last = now
+        return self.elapsed
 
 
 class ThreadedDevice(Device):

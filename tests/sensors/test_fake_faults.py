@@ -292,3 +292,42 @@ def test_the_chassis_driver_publishes_no_frozen_status_and_then_times_out(fakes:
         assert len(published) <= 2  # at most the frames in flight when it froze
     finally:
         dev.close()
+
+
+def test_the_env_driver_publishes_no_repeated_measurement_and_then_times_out(fakes: list[Any]) -> None:
+    pytest.importorskip("minimalmodbus")
+    from trenchbot.plugins.sensors.envboard.driver import EnvModbusDevice
+    from trenchbot.plugins.sensors.envboard.fake import FakeEnvBoard
+
+    clock = HandClock()
+    fake = FakeEnvBoard(faults=[{"kind": "freeze", "at_s": 5, "for_s": 100}], clock=clock, update_s=0.05).start()
+    fakes.append(fake)
+    dev = EnvModbusDevice({"port": fake.port, "poll_hz": 10, "stale_timeout_s": 1.0},
+                          context=RuntimeContext(clock=WallClock()), instance_id="env")
+    try:
+        dev.setup()
+        before = drain(dev, lambda got: len(got) >= 21)  # three measurement sets of 7
+        assert len({m.header.stamp for m in before}) == len(before) // 7  # one stamp per new set
+        enter(fake, clock, 6.0, "freeze")
+        with pytest.raises(DeviceTimeout, match="sequence register stuck"):
+            wait_for(lambda: dev.read(float("inf")) and False, timeout=15.0)
+        assert dev.repeated_readings > 0
+    finally:
+        dev.close()
+
+
+def test_the_observed_timer_does_not_count_a_stall_of_the_polling_thread() -> None:
+    from trenchbot.plugins.sensors import threaded
+
+    now = [100.0]
+    timer = threaded.ObservedTimer(max_step=0.1, clock=lambda: now[0])
+    for _ in range(10):  # polling every 20 ms: all of it counts
+        now[0] += 0.02
+        timer.tick()
+    assert timer.elapsed == pytest.approx(0.2)
+    now[0] += 5.0  # the thread did not run for 5 s
+    assert timer.tick() == pytest.approx(0.3)
+    timer.reset()
+    assert timer.elapsed == 0.0 and timer.tick() == 0.0
+    with pytest.raises(ValueError):
+        threaded.ObservedTimer(max_step=0)

@@ -34,7 +34,7 @@ from trenchbot.core.plugin import LifecycleState, PluginConfig
 from trenchbot.plugins.sensors.chassis import protocol as p
 from trenchbot.plugins.sensors.chassis.odometry import TrackOdometry
 from trenchbot.plugins.sensors.serial_link import SerialLink
-from trenchbot.plugins.sensors.threaded import ThreadedDevice
+from trenchbot.plugins.sensors.threaded import ObservedTimer, ThreadedDevice
 
 log = logging.getLogger("trenchbot.sensors.chassis")
 
@@ -57,8 +57,8 @@ class ChassisClient:
 
     def request_info(self) -> p.Info:
         self.send(p.get_info())
-        deadline = time.monotonic() + self.timeout
-        while time.monotonic() < deadline:
+        waited = ObservedTimer(max_step=0.1)  # time this thread could not run is not the board's fault
+        while waited.tick() < self.timeout:
             for frame in self.frames():
                 if frame.kind == p.INFO:
                     return p.decode_info(frame)
@@ -203,7 +203,7 @@ class SerialChassis(ThreadedDevice, Actuator):
         c = self.config
         assert self.client is not None
         clock = self.context.clock
-        last_status = time.monotonic()
+        last_status = ObservedTimer(max_step=0.1)  # since the last fresh STATUS (reads wait 0.02 s)
         next_keepalive = time.monotonic()
         stale_sent = False
         board_tripped = False
@@ -221,7 +221,7 @@ class SerialChassis(ThreadedDevice, Actuator):
                     if self.last_status is not None and status.board_ms == self.last_status.board_ms:
                         # the board's clock did not move: a frozen controller repeating its last frame
                         self.repeated_status += 1
-                        if time.monotonic() - last_status > c.status_timeout_s:
+                        if last_status.tick() > c.status_timeout_s:
                             raise DeviceTimeout(
                                 f"chassis {self.instance_id!r} on {c.port!r}: STATUS frames repeat board time "
                                 f"{status.board_ms} ms for {c.status_timeout_s:.1f} s (controller frozen?)"
@@ -239,9 +239,9 @@ class SerialChassis(ThreadedDevice, Actuator):
                         self.odometry.reset_counts()
                     self.publish(self.odometry.update(status.board_ms, status.left_ticks, status.right_ticks,
                                                       clock.now(), c.frame_id))
-                    last_status = time.monotonic()
+                    last_status.reset()
             now = time.monotonic()
-            if now - last_status > c.status_timeout_s:
+            if last_status.tick() > c.status_timeout_s:
                 raise DeviceTimeout(
                     f"chassis {self.instance_id!r} on {c.port!r}: no STATUS frame for {c.status_timeout_s:.1f} s"
                 )

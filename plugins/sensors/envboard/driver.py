@@ -7,6 +7,11 @@ gases while it is warming up too. minimalmodbus's exceptions become typed errors
 DeviceTimeout, a malformed answer or a slave exception -> ProtocolError, a vanished port ->
 DeviceDisconnected; ``max_failures`` failed polls in a row end the device.
 
+A poll whose sequence register (+1 per new measurement set) equals the last published one brings no
+new measurement (the driver polls faster than the board measures, or the board is frozen): it is
+counted in ``repeated_readings`` and not published; no new sequence for ``stale_timeout_s`` ends
+the device with :class:`~trenchbot.core.errors.DeviceTimeout`.
+
 minimalmodbus is the ``modbus`` extra (``pip install trenchbot[modbus]``); without it the device
 fails at configure with that instruction.
 """
@@ -136,6 +141,8 @@ class EnvModbusDevice(ThreadedDevice):
         timeout_s: float = Field(0.3, gt=0, description="per-transaction answer timeout")
         max_failures: int = Field(5, ge=1, description="failed polls in a row before the device is lost")
         check_identity: bool = Field(True, description="read the device id (0x5445) at configure")
+        stale_timeout_s: float = Field(10.0, gt=0, description="no new measurement set (sequence register) "
+                                       "this long -> DeviceTimeout (a frozen board)")
         frame_id: str = "env"
 
     config: Config
@@ -147,6 +154,7 @@ class EnvModbusDevice(ThreadedDevice):
         self.client = EnvBoardClient(c.port, c.slave, baudrate=c.baudrate, timeout=c.timeout_s)
         self.failures = 0
         self.polls = 0
+        self.repeated_readings = 0  # polls that brought the last measurement set again (not published)
         if c.check_identity:
             try:
                 identity = self.client.read_identity()
@@ -177,19 +185,30 @@ class EnvModbusDevice(ThreadedDevice):
         clock = self.context.clock
         next_t = time.monotonic()
         failures = 0
+        last_sequence: int | None = None
+        fresh_at = time.monotonic()
         while not stop.is_set():
             assert self.client is not None
             try:
                 reading = self.client.read_inputs()
                 self.polls += 1
                 failures = 0
-                for message in reading_messages(reading, clock.now(), c.frame_id):
-                    self.publish(message)
+                if reading.sequence == last_sequence:
+                    self.repeated_readings += 1
+                else:
+                    last_sequence, fresh_at = reading.sequence, time.monotonic()
+                    for message in reading_messages(reading, clock.now(), c.frame_id):
+                        self.publish(message)
             except (DeviceTimeout, ProtocolError) as exc:
                 failures += 1
                 self.failures += 1
                 if failures >= c.max_failures:
                     raise type(exc)(f"env {self.instance_id!r}: {failures} failed polls in a row; last: {exc}") from None
+            if last_sequence is not None and time.monotonic() - fresh_at > c.stale_timeout_s:
+                raise DeviceTimeout(
+                    f"env {self.instance_id!r} on {c.port!r}: no new measurement set for {c.stale_timeout_s:.1f} s "
+                    f"(sequence register stuck at {last_sequence}: board frozen?)"
+                )
             next_t += period
             stop.wait(max(0.0, next_t - time.monotonic()))
 

@@ -8,11 +8,10 @@ an input flush.
 
 from __future__ import annotations
 
-import time
-
 from trenchbot.core.errors import DeviceTimeout, ProtocolError
 from trenchbot.plugins.sensors.rplidar import protocol as p
 from trenchbot.plugins.sensors.serial_link import SerialLink
+from trenchbot.plugins.sensors.threaded import ObservedTimer
 
 
 class RplidarClient:
@@ -54,7 +53,7 @@ class RplidarClient:
     # ------------------------------------------------------------------ single responses
 
     def _descriptor(self, timeout: float, what: str) -> p.Descriptor:
-        deadline = time.monotonic() + timeout
+        waited = ObservedTimer(max_step=0.25)  # time this thread could not run is not the lidar's fault
         buf = self._pending
         while True:
             start = buf.find(bytes((p.SYNC, p.SYNC2)))
@@ -65,15 +64,15 @@ class RplidarClient:
                 descriptor = p.decode_descriptor(bytes(buf[start : start + p.DESCRIPTOR_SIZE]))
                 del buf[: start + p.DESCRIPTOR_SIZE]
                 return descriptor
-            if time.monotonic() > deadline:
+            if waited.tick() > timeout:
                 raise DeviceTimeout(f"RPLIDAR on {self.link.port!r} did not answer {what} within {timeout:.1f} s")
             buf += self.link.read()
 
     def _payload(self, size: int, timeout: float, what: str) -> bytes:
-        deadline = time.monotonic() + timeout
+        waited = ObservedTimer(max_step=0.25)
         buf = self._pending
         while len(buf) < size:
-            if time.monotonic() > deadline:
+            if waited.tick() > timeout:
                 raise DeviceTimeout(
                     f"RPLIDAR on {self.link.port!r}: {what} reply truncated ({len(buf)} of {size} bytes)"
                 )

@@ -25,7 +25,7 @@ from trenchbot.plugins.sensors.rplidar import protocol as p
 from trenchbot.plugins.sensors.rplidar.client import RplidarClient
 from trenchbot.plugins.sensors.rplidar.revolution import RevolutionAssembler, revolution_to_scan
 from trenchbot.plugins.sensors.serial_link import SerialLink
-from trenchbot.plugins.sensors.threaded import ThreadedDevice
+from trenchbot.plugins.sensors.threaded import ObservedTimer, ThreadedDevice
 
 
 class RplidarDevice(ThreadedDevice):
@@ -144,7 +144,7 @@ class RplidarDevice(ThreadedDevice):
             xy, yaw, frame_id = (0.0, 0.0), 0.0, "laser"
         assembler = RevolutionAssembler("start" if c.mode == "standard" else "wrap", min_points=c.min_points)
         clock = self.context.clock
-        last_data = time.monotonic()
+        last_data = ObservedTimer(max_step=0.25)  # since the last revolution (reads wait 0.05 s)
         last_start: float | None = None
         retried = False
         while not stop.is_set():
@@ -154,7 +154,8 @@ class RplidarDevice(ThreadedDevice):
             except DeviceDisconnected as exc:
                 self._reconnect(stop, exc)
                 assembler.reset()
-                last_data, last_start = time.monotonic(), None
+                last_data.reset()
+                last_start = None
                 continue
             now = clock.now()
             for rev in assembler.feed(measurements, now):
@@ -173,9 +174,9 @@ class RplidarDevice(ThreadedDevice):
                     )
                 )
                 self.revolutions += 1
-                last_data = time.monotonic()
+                last_data.reset()
                 retried = False
-            if time.monotonic() - last_data > c.no_data_timeout_s:
+            if last_data.tick() > c.no_data_timeout_s:
                 if retried:
                     raise DeviceTimeout(
                         f"lidar {self.instance_id!r} on {c.port!r}: no revolution for {c.no_data_timeout_s:.1f} s "
@@ -185,7 +186,7 @@ class RplidarDevice(ThreadedDevice):
                 self.restarts += 1
                 self._restart_scan()
                 assembler.reset()
-                last_data = time.monotonic()
+                last_data.reset()
 
     def _restart_scan(self) -> None:
         assert self.client is not None

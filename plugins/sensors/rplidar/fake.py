@@ -132,6 +132,7 @@ class FakeRplidar(PtyFake):
         self._capsule_plan: list[tuple[int, list[int]]] = []  # (start_q6, distances) planned ahead
         self._rev_offset_q6 = 0
         self._pending_rev: SentRevolution | None = None
+        self._node_plan: tuple[list[int], list[int], list[int]] = ([], [], [])
 
     @property
     def scanning(self) -> bool:
@@ -278,16 +279,22 @@ class FakeRplidar(PtyFake):
             if self._pending_rev is not None and self._pending_rev.angles_deg:  # a turn a fault kept back is not recorded
                 self.revolutions.append(self._pending_rev)
             self._pending_rev = SentRevolution()
-        angle_q6 = (round(i * 360 * 64 / n) + self._rev_offset_q6) % (360 * 64)
-        dist_q2 = round(float(self._distances(np.array([angle_q6 / 64.0]))[0]) * 4)
-        dist_q2 = min(dist_q2, 0xFFFF)
-        quality = int(self.rng.integers(10, 48)) if dist_q2 else 0
+            self._plan_nodes()
+        angle_q6, dist_q2, quality = self._node_plan[0][i], self._node_plan[1][i], self._node_plan[2][i]
         self.emit_frame(p.encode_node(i == 0, quality, angle_q6, dist_q2))
         rev = self._pending_rev
         if rev is not None and self.sending:
             rev.angles_deg.append(angle_q6 / 64.0)
             rev.distances_mm.append(dist_q2 / 4.0)
             rev.qualities.append(quality)
+
+    def _plan_nodes(self) -> None:
+        """Angles, distances and qualities of the whole revolution about to be sent (one numpy pass)."""
+        n = self.samples_per_rev
+        angle_q6 = (np.rint(np.arange(n) * (360 * 64) / n).astype(np.int64) + self._rev_offset_q6) % (360 * 64)
+        dist_q2 = np.minimum(np.rint(self._distances(angle_q6 / 64.0) * 4), 0xFFFF).astype(np.int64)
+        quality = np.where(dist_q2 > 0, self.rng.integers(10, 48, n), 0)
+        self._node_plan = (angle_q6.tolist(), dist_q2.tolist(), quality.tolist())
 
     def _plan_capsule(self, index: int) -> tuple[int, list[int]]:
         """Start angle of capsule ``index`` of this scan; distances are planned when the next start is known."""

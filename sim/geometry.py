@@ -191,14 +191,17 @@ def build_channels(world: World) -> list[Channel]:
                 heights += patch.roughness * w[:, None] * sand_noise
                 slip = np.maximum(slip, patch.slip * w)
         ss, dd = np.meshgrid(cs, d, indexing="ij")
+        # each pit / bump only touches the rows within its radius (the cosine profile is 0 beyond it)
         for pit in world.floor.pits:
             if pit.channel == index:
-                r = np.hypot(ss - pit.at, dd - pit.offset)
-                heights -= np.where(r < pit.radius, pit.depth * 0.5 * (1 + np.cos(np.pi * r / pit.radius)), 0.0)
+                rows = slice(*np.searchsorted(cs, [pit.at - pit.radius, pit.at + pit.radius], side="right"))
+                r = np.hypot(ss[rows] - pit.at, dd[rows] - pit.offset)
+                heights[rows] -= np.where(r < pit.radius, pit.depth * 0.5 * (1 + np.cos(np.pi * r / pit.radius)), 0.0)
         for bump in world.floor.bumps:
             if bump.channel == index:
-                r = np.hypot(ss - bump.at, dd - bump.offset)
-                heights += np.where(r < bump.radius, bump.height * 0.5 * (1 + np.cos(np.pi * r / bump.radius)), 0.0)
+                rows = slice(*np.searchsorted(cs, [bump.at - bump.radius, bump.at + bump.radius], side="right"))
+                r = np.hypot(ss[rows] - bump.at, dd[rows] - bump.offset)
+                heights[rows] += np.where(r < bump.radius, bump.height * 0.5 * (1 + np.cos(np.pi * r / bump.radius)), 0.0)
         water = np.full(cs.size, -np.inf)
         for pool in world.water:
             if pool.channel == index:

@@ -293,7 +293,7 @@ def serve_fake(kind: str, link: str | None, seconds: float, speedup: float, *, s
     if kind == "lidar":
         fake = FakeRplidar(link=link, speedup=speedup, seed=seed, faults=specs, stray_rate=stray_rate)
     else:
-        fake = fakes[kind](link=link, seed=seed, faults=specs)  # type: ignore[call-arg]
+        fake = fakes[kind](link=link, seed=seed, faults=specs)
     fake.faults.corrupt_rate = corrupt_rate
 
     def terminate(signum: int, frame: object) -> None:

@@ -374,15 +374,15 @@ def scan_coverage(scans: Iterable[Mapping[str, Sequence[float]]], sent: Sequence
             owners.setdefault(key, []).append(k)
     out: list[ScanCoverage] = []
     for scan in scans:
-        keys = _point_keys(scan["angles_deg"], scan["ranges_m"])
-        hits = Counter(k for key in set(keys) for k in owners.get(key, ()))
-        never = sum(1 for key in keys if key not in owners)
+        points = _point_keys(scan["angles_deg"], scan["ranges_m"])
+        hits = Counter(k for key in set(points) for k in owners.get(key, ()))
+        never = sum(1 for key in points if key not in owners)
         if hits:
             best, count = max(hits.items(), key=lambda kv: (kv[1] / max(sizes[kv[0]], 1), -kv[0]))
             fraction = count / max(sizes[best], 1)
         else:
             best, fraction = -1, 0.0
-        out.append(ScanCoverage(len(keys), fraction, best, never))
+        out.append(ScanCoverage(len(points), fraction, best, never))
     return out
 
 

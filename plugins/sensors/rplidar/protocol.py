@@ -525,25 +525,6 @@ class CapsuleDecoder:
         self.bad_checksums = 0
         self.capsules = 0
 
-    def _next_fits(self, buf: bytearray, j: int, angle_q6: int) -> bool:
-        """Whether the bytes at ``j`` are a node that may come right after one at ``angle_q6``."""
-        c0, c1 = buf[j], buf[j + 1]
-        if not (((c0 >> 1) ^ c0) & 1 and c1 & 1):
-            return False
-        after = (buf[j + 2] << 7) | (c1 >> 1)
-        return (after < FULL_TURN_Q6 and 0 < (after - angle_q6) % FULL_TURN_Q6 <= self.max_step_q6
-                and (not c0 & 1 or after < angle_q6))
-
-    def _damaged_next(self, buf: bytearray, i: int, angle_q6: int) -> bool:
-        """For a node at ``i`` that follows the last one byte for byte but whose next node does not fit:
-        True when the node is intact and a stray byte went into the node after it.
-
-        A stray byte inside this node would put the next node, intact, one byte on (``i + 6``); a
-        stray byte in the next node's first three bytes leaves no node there, and the node after
-        that starts at ``i + 11``.
-        """
-        return not self._next_fits(buf, i + NODE_SIZE + 1, angle_q6) and self._next_fits(buf, i + 2 * NODE_SIZE + 1, angle_q6)
-
     def feed(self, data: bytes) -> list[Measurement]:
         buf = self._buf
         buf += data

@@ -14,8 +14,8 @@ path.
 Sizes and counts are bounded so that building the simulator's scene stays within seconds and
 about a gigabyte: a channel is at most ``MAX_CHANNEL_LENGTH_M`` (1000 m) long, ``MAX_WIDTH_M``
 (5 m) wide and ``MAX_DEPTH_M`` (5 m) deep, brackets are at least ``MIN_BRACKET_SPACING_M``
-(0.2 m) apart and at most ``MAX_BRACKET_ARMS`` (100 000) arms in all, and every list of features
-has a maximum length (``MAX_SECTIONS``, ``MAX_JUNCTIONS``, ``MAX_FEATURES``, ``MAX_FLOOR_FEATURES``,
+(0.2 m) apart and at most ``MAX_BRACKET_ARMS`` (20 000) arms in all, debris heaps hold at most
+``MAX_DEBRIS_STONES`` (10 000) stones together, and every list of features has a maximum length (``MAX_SECTIONS``, ``MAX_JUNCTIONS``, ``MAX_FEATURES``, ``MAX_FLOOR_FEATURES``,
 ``MAX_DYNAMIC``, ``MAX_KEYFRAMES``).
 """
 
@@ -40,7 +40,9 @@ MAX_WIDTH_M = 5.0
 MAX_DEPTH_M = 5.0
 #: closest bracket spacing, m, and most bracket arms in a world (positions x heights x sides x channels)
 MIN_BRACKET_SPACING_M = 0.2
-MAX_BRACKET_ARMS = 100_000
+MAX_BRACKET_ARMS = 20_000
+#: most debris stones in a world (the ``count`` of every debris heap together)
+MAX_DEBRIS_STONES = 10_000
 #: most trench sections and junctions
 MAX_SECTIONS = 200
 MAX_JUNCTIONS = 20
@@ -469,6 +471,9 @@ def check_geometry(world: World, source: str | None = None) -> None:
         if cable.direction == "along":
             check_offset(key, cable.channel, cable.offset, cable.diameter / 2)
 
+    stones = sum(ob.count for ob in world.obstacles if isinstance(ob, DebrisObstacle))
+    if stones > MAX_DEBRIS_STONES:
+        fail("obstacles", f"{stones} debris stones in all: at most {MAX_DEBRIS_STONES}")
     for i, ob in enumerate(world.obstacles):
         key = f"obstacles.{i}"
         check_at(key, ob.channel, ob.at)

@@ -17,6 +17,7 @@ from trenchbot.sim.generator import MAX_LENGTH_M, MIN_LENGTH_M, generate_world
 from trenchbot.sim.world import (
     MAX_BRACKET_ARMS,
     MAX_CHANNEL_LENGTH_M,
+    MAX_DEBRIS_STONES,
     MAX_FEATURES,
     MAX_SECTIONS,
     builtin_worlds,
@@ -94,9 +95,17 @@ def test_oversized_or_non_finite_worlds_are_refused_quickly(doc: dict, key: str)
 
 def test_limits_are_reachable_and_documented() -> None:
     world = world_from_dict({"trench": {"sections": [{"type": "straight", "length": MAX_CHANNEL_LENGTH_M}]},
-                             "brackets": {"spacing": 0.2}})
-    arms = (MAX_CHANNEL_LENGTH_M - 0.5) / 0.2 * 4 * 2
+                             "brackets": {"spacing": 0.5},
+                             "obstacles": [{"type": "debris", "at": 1.0 + k, "count": 100} for k in range(100)]})
+    arms = ((MAX_CHANNEL_LENGTH_M - 0.5) / 0.5 + 1) * 4 * 2
     assert arms <= MAX_BRACKET_ARMS and world.main_length == MAX_CHANNEL_LENGTH_M
+    assert sum(ob.count for ob in world.obstacles) == MAX_DEBRIS_STONES
+    with pytest.raises(ConfigError, match=r"obstacles: 10001 debris stones in all: at most 10000"):
+        world_from_dict({"obstacles": [{"type": "debris", "at": 1.0, "count": 100}] * 100
+                         + [{"type": "debris", "at": 2.0, "count": 1}]})
+    with pytest.raises(ConfigError, match=r"brackets\.spacing: \d+ bracket arms"):
+        world_from_dict({"trench": {"sections": [{"type": "straight", "length": MAX_CHANNEL_LENGTH_M}]},
+                         "brackets": {"spacing": 0.2}})
 
 
 def test_a_world_file_of_1e9_metres_fails_at_load_not_at_build(tmp_path: Path,

@@ -99,11 +99,16 @@ def pad_to_include(grid: OccupancyGrid, x: float, y: float, *, margin: float) ->
     return OccupancyGrid(res, origin, data, frame_id=grid.frame_id, stamp=grid.stamp)
 
 
+HOLD_GAP = 0.15  # a depth return is held where the LIDAR's return on its slot lies this much farther (or none)
+
+
 def camera_view(
     stage: object, scan: LaserScan, pseudo_laser: object = None
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """What the depth camera contributed to ``scan`` when it is the output of the fusion ``stage``
-    (``scan-fusion``): the slots it filled (held returns) and its own ranges on every slot (the
+    (``scan-fusion``): the slots it filled where the LIDAR saw nothing within ``HOLD_GAP`` behind its
+    return (held returns: the LIDAR plane passes under or over them; a worker both see, the camera a few
+    centimetres nearer at the body's edge, is the LIDAR's to clear once gone) and its own ranges on every slot (the
     see-through rays: nan where it did not look, +inf where the ``pseudo_laser`` stage saw the slot
     free), or (None, None) for a scan that is not the stage's latest. The ranges are the pseudo scan
     the stage fused (same slot layout, within its max_pseudo_age_s)."""
@@ -111,6 +116,11 @@ def camera_view(
     if not isinstance(last, FusedScan) or last.scan is not scan or last.source.shape != scan.ranges.shape:
         return None, None
     held = np.asarray(last.source == ScanSource.DEPTH.value)
+    lidar = getattr(stage, "last_lidar_ranges", None)
+    if isinstance(lidar, np.ndarray) and lidar.shape == held.shape:
+        with np.errstate(invalid="ignore"):
+            seen_by_lidar = np.isfinite(lidar) & (lidar - scan.ranges < HOLD_GAP)
+        held = held & ~seen_by_lidar
     pseudo = getattr(stage, "pseudo", None)
     max_age = getattr(getattr(stage, "config", None), "max_pseudo_age_s", 0.0)
     if (
@@ -169,6 +179,11 @@ class NavigationConfig(PluginConfig):
     layer_hold_s: float | None = Field(
         None, ge=0, description="a cell the depth camera saw stays an obstacle this long unless the camera sees "
         "through it (LIDAR beams pass under or over what the camera sees); none: until the camera sees it free, s",
+    )
+    layer_unseen_hold_s: float = Field(
+        10.0, gt=0, description="a held cell outside the depth camera's horizontal field of view (beside or behind "
+        "the robot, where it cannot look) is dropped this long after its last hit; in the field of view it stays "
+        "until seen free, s",
     )
     pseudo_laser: str | None = Field(
         "pseudo-laser", description="instance id of the depth -> pseudo-laser stage whose blind range (the "
@@ -262,7 +277,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.side_corridor = c.side_corridor if c.side_corridor is not None else robot.width / 2 + 0.05
         self.layer = ObstacleLayer(
             resolution=c.layer_resolution, size_m=c.layer_size, persistence_s=c.layer_persistence_s,
-            hold_s=math.inf if c.layer_hold_s is None else c.layer_hold_s,
+            hold_s=math.inf if c.layer_hold_s is None else c.layer_hold_s, unseen_hold_s=c.layer_unseen_hold_s,
         )
         self.guard = SafetyGuard(
             length=robot.length,
@@ -365,9 +380,11 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
                 see_through = None  # that depth frame has cleared its cells already
             else:
                 self._see_through_stamp = stamp
+        fov = getattr(self.context.instances.get(self.config.pseudo_laser or ""), "fov_half_rad", None)
         self.layer.update(
             sensor, scan, held=held, held_origin=self.camera if held is not None else None,
             held_blind=self.camera_blind(), see_through=see_through,
+            held_fov=float(fov) if isinstance(fov, int | float) else None,
         )
 
     def set_goal(self, x: float, y: float) -> None:
@@ -386,6 +403,7 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self.pose = pose
         if inputs.scan is not None:
             self.update_layer(pose, inputs.scan)
+        self.layer.clear_footprint(pose, self.robot.length / 2, self.robot.width / 2)
         stop = VelocityCommand(t, 0.0, 0.0)
         if self.finished or self.goal is None:
             self.mode = "done" if self.finished else "idle"
@@ -832,11 +850,23 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         )
         if not ahead.any():
             return None
-        dist, _ = cKDTree(cursor.points[ahead]).query(pts, distance_upper_bound=self.path_clearance)
+        path_tree = cKDTree(cursor.points[ahead])
+        dist, _ = path_tree.query(pts, distance_upper_bound=self.path_clearance)
         on_path = pts[np.isfinite(dist)]
         if len(on_path) == 0:
             return None
-        return on_path[int(np.argmin(np.hypot(on_path[:, 0] - pose.x, on_path[:, 1] - pose.y)))]
+        nearest = on_path[int(np.argmin(np.hypot(on_path[:, 0] - pose.x, on_path[:, 1] - pose.y)))]
+        # a LIDAR-seen new obstacle on the path as near (a box whose top edge the camera also sees) blocks first
+        rows, cols = np.nonzero(layer.occupied_mask() & ~np.isfinite(layer.held_hit))
+        if len(rows):
+            other = np.column_stack(((cols + layer.origin[0] + 0.5) * res, (rows + layer.origin[1] + 0.5) * res))
+            if len(other):
+                d_other, _ = path_tree.query(other, distance_upper_bound=self.path_clearance)
+                other = other[np.isfinite(d_other)]
+                reach = math.hypot(nearest[0] - pose.x, nearest[1] - pose.y) + 2 * res
+                if len(other) and float(np.hypot(other[:, 0] - pose.x, other[:, 1] - pose.y).min()) <= reach:
+                    return None
+        return nearest
 
     def _blocked_failure(self, failure: str) -> str:
         """``failure``, led by "blocked by an overhead obstacle at X m" (X: its planning-frame x, the

@@ -111,6 +111,8 @@ class ObstacleLayer:
         persistence_s: float = 5.0,
         max_clear_range: float = 4.5,
         hold_s: float = math.inf,
+        release_radius: float = 0.1,
+        unseen_hold_s: float = math.inf,
     ) -> None:
         if resolution <= 0 or size_m <= 2 * resolution:
             raise ConfigError(f"obstacle layer: bad geometry (resolution {resolution}, size {size_m})")
@@ -124,6 +126,8 @@ class ObstacleLayer:
         self.persistence_s = persistence_s
         self.max_clear_range = max_clear_range
         self.hold_s = hold_s
+        self.release_radius = release_radius
+        self.unseen_hold_s = unseen_hold_s
         self.logodds = np.zeros((self.cells, self.cells), dtype=np.float32)
         self.last_hit = np.full((self.cells, self.cells), -np.inf)
         self.held_hit = np.full((self.cells, self.cells), -np.inf)  # last hit by a held beam
@@ -163,7 +167,7 @@ class ObstacleLayer:
     def update(
         self, sensor_pose: Pose2D, scan: LaserScan, stamp: float | None = None, *, held: np.ndarray | None = None,
         held_origin: tuple[float, float] | None = None, held_blind: float = 0.0,
-        see_through: np.ndarray | None = None,
+        see_through: np.ndarray | None = None, held_fov: float | None = None,
     ) -> None:
         """Fuse one scan seen from ``sensor_pose`` (the sensor's pose in the map frame).
 
@@ -240,6 +244,84 @@ class ObstacleLayer:
             cos, sin, ranges / res, held_beams, clear_from / res, marks, self.max_clear_range / res, self.hit,
             self.miss, self.clamp, self.stamp, self.hold_s,
         )
+        self._release_beside_lidar(ox, oy, cos, sin, ranges, held_beams, marks)
+        if held_origin is not None and held_fov is not None:
+            self._drop_out_of_view(sensor_pose, held_origin, held_fov)
+
+    def _drop_out_of_view(self, sensor_pose: Pose2D, origin: tuple[float, float], fov: float) -> None:
+        """Held cells outside the camera's horizontal field of view (half angle ``fov``: beside or behind
+        the robot, where it cannot look) are dropped ``unseen_hold_s`` after their last hit, and the
+        LIDAR clears them from then on; in the field of view (also inside the blind range, where a cable
+        the robot stopped before lies) they stay until seen free."""
+        if not math.isfinite(self.unseen_hold_s):
+            return
+        old = np.isfinite(self.held_hit) & (self.stamp - self.held_hit > self.unseen_hold_s)
+        if not old.any():
+            return
+        rows, cols = np.nonzero(old)
+        c0, s0 = math.cos(sensor_pose.yaw), math.sin(sensor_pose.yaw)
+        cx = sensor_pose.x + c0 * origin[0] - s0 * origin[1]
+        cy = sensor_pose.y + s0 * origin[0] + c0 * origin[1]
+        res = self.resolution
+        dx = (cols + self.origin[0] + 0.5) * res - cx
+        dy = (rows + self.origin[1] + 0.5) * res - cy
+        bearing = np.abs(np.arctan2(-s0 * dx + c0 * dy, c0 * dx + s0 * dy))
+        out = bearing > fov
+        self.held_hit[rows[out], cols[out]] = -np.inf
+
+    def _release_beside_lidar(
+        self, ox: np.ndarray, oy: np.ndarray, cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray,
+        held_beams: np.ndarray, marks: np.ndarray,
+    ) -> None:
+        """Held returns of this scan within ``release_radius`` of one of its LIDAR returns are the edge of
+        something the LIDAR sees too (a worker's silhouette, where the camera's slot straddles the body and
+        the LIDAR's beam passes beside it): not held, so the LIDAR clears them once it has gone. A held
+        cell in front of the camera's blind range could never be seen free again."""
+        if self.release_radius <= 0:
+            return
+        hit = marks & np.isfinite(ranges)
+        if not (hit & held_beams).any() or not (hit & ~held_beams).any():
+            return
+        res, n = self.resolution, self.cells
+
+        def cells(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            c = np.floor((ox[k] + cos[k] * ranges[k]) / res).astype(np.int64) - self.origin[0]
+            r = np.floor((oy[k] + sin[k] * ranges[k]) / res).astype(np.int64) - self.origin[1]
+            ok = (c >= 0) & (c < n) & (r >= 0) & (r < n)
+            return r[ok], c[ok]
+
+        lr, lc = cells(hit & ~held_beams)
+        hr, hc = cells(hit & held_beams)
+        from scipy.ndimage import binary_dilation
+
+        reach = math.ceil(self.release_radius / res)
+        yy, xx = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+        lidar = np.zeros((n, n), dtype=bool)
+        lidar[lr, lc] = True
+        near = binary_dilation(lidar, structure=(xx**2 + yy**2) <= reach * reach)
+        release = near[hr, hc] & (self.held_hit[hr, hc] == self.stamp)
+        self.held_hit[hr[release], hc[release]] = -np.inf
+
+    def clear_footprint(self, pose: Pose2D, half_length: float, half_width: float) -> None:
+        """Forget every cell whose centre lies inside the body rectangle at ``pose``: the body is there,
+        so nothing else is (a held cell there can never be seen free again, the camera sees nothing so
+        near, and would stop the robot for good)."""
+        res = self.resolution
+        reach = math.hypot(half_length, half_width)
+        c0 = max(0, math.floor((pose.x - reach) / res) - self.origin[0])
+        c1 = min(self.cells, math.floor((pose.x + reach) / res) - self.origin[0] + 1)
+        r0 = max(0, math.floor((pose.y - reach) / res) - self.origin[1])
+        r1 = min(self.cells, math.floor((pose.y + reach) / res) - self.origin[1] + 1)
+        if c0 >= c1 or r0 >= r1:
+            return
+        rows, cols = np.mgrid[r0:r1, c0:c1]
+        dx = (cols + self.origin[0] + 0.5) * res - pose.x
+        dy = (rows + self.origin[1] + 0.5) * res - pose.y
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        inside = (np.abs(c * dx + s * dy) < half_length) & (np.abs(-s * dx + c * dy) < half_width)
+        window = (slice(r0, r1), slice(c0, c1))
+        self.logodds[window] = np.where(inside, np.minimum(self.logodds[window], 0.0), self.logodds[window])
+        self.held_hit[window] = np.where(inside, -np.inf, self.held_hit[window])
 
     def clear(self) -> None:
         self.logodds[:] = 0.0

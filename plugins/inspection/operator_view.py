@@ -273,6 +273,8 @@ class OperatorView(Observer):
                 self._log_status(force=True)
             elif kind == "state":
                 self._state = str(fields.get("to"))
+                if "blocked by an overhead obstacle" in str(fields.get("reason")):
+                    self._blocked = str(fields.get("reason"))
                 rec.log("alarms", rr.TextLog(f"mission {fields.get('from')} -> {fields.get('to')}: "
                                              f"{fields.get('reason')}", level=rr.TextLogLevel.DEBUG))
                 self._log_status(force=True)
@@ -366,6 +368,7 @@ class OperatorView(Observer):
             f"- wading: {wading}",
             "- gases: " + ", ".join(f"{q.upper()} {self._latest[q]:.3g}" for q in GAS_PLOTS if q in self._latest),
             f"- **{self._sensors}**" if getattr(self, "_sensors", None) else "- sensors: fresh",
+            f"- **{self._blocked}**" if getattr(self, "_blocked", None) else "- path: no overhead obstacle",
             "- active alarms: " + (", ".join(f"{k} ({lv}, {act})" for k, (lv, act) in sorted(active.items()))
                                    or "none"),
         ]

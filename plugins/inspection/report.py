@@ -306,6 +306,9 @@ def write_report(folder: str | Path, *, out: str | Path | None = None, max_frame
         ("worst grade", worst),
         ("frames captured", str(len(record.frames))),
     ]
+    mission = summary.get("mission") if isinstance(summary.get("mission"), dict) else {}
+    for block in mission.get("blocked") or []:
+        rows.append(("blocked", f"{block.get('message')} (t = {_fmt(block.get('t'), 4)} s, {block.get('action')})"))
     if record.bad_lines:
         rows.append(("unreadable record lines", ", ".join(map(str, record.bad_lines[:20]))))
 

@@ -82,6 +82,7 @@ class PseudoLaserBase(Perception):
         self.frames_with_attitude = 0
         self.last_time_ms = 0.0
         self.blind_range_m: float | None = None  # set by convert: see blind_range
+        self.fov_half_rad: float | None = None  # set by convert
         self.free_slots: np.ndarray | None = None  # set by convert: see seen_free
         self.free_stamp: float | None = None
 
@@ -127,6 +128,8 @@ class PseudoLaserBase(Perception):
         ranges = self.ranges_from_depth(image, roll, pitch)
         self.frames += 1
         self.blind_range_m = self.blind_range(image)
+        k = image.intrinsics
+        self.fov_half_rad = math.atan2(max(k.cx, k.width - 1 - k.cx), k.fx)  # horizontal field of view / 2
         self.free_slots = self.seen_free(image, ranges)
         self.free_stamp = image.header.stamp
         scan = self.layout.empty_scan(

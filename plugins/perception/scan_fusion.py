@@ -144,6 +144,7 @@ class ScanFusion(Perception):
         c = self.config
         self.counters["scans"] += 1
         layout, lidar_ranges, in_order = self.lidar_in_base(lidar)
+        self.last_lidar_ranges = lidar_ranges  # the LIDAR's own slots of the latest fusion (obstacle layers)
         use_pseudo = pseudo is not None and abs(lidar.header.stamp - pseudo.header.stamp) <= c.max_pseudo_age_s
         if pseudo is None:
             self.counters["no_pseudo"] += 1

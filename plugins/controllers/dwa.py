@@ -13,11 +13,11 @@ Every control cycle:
 4. *cost*: heading (end heading vs the direction to a carrot point on the path), distance of the
    end point to the path, progress towards the carrot, clearance and speed; the cheapest
    admissible rollout's (v, w) is the command;
-5. *clearance*: an admissible rollout whose body comes nearer than ``clearance_m`` to an obstacle
-   point within the horizon pays ``CLEARANCE_PENALTY`` times the fraction of ``clearance_m`` it
-   lacks, so the robot passes an obstacle with ``clearance_m`` wherever the channel leaves room
-   and, where it does not (a gap narrower than the body plus twice ``clearance_m``), takes the
-   rollout that keeps most. Not applied while escaping (the start pose already inside the margin).
+5. *clearance*: an admissible rollout whose body comes nearer than ``clearance_m`` (or than it is
+   now, when that is less) to an obstacle point within the horizon pays ``CLEARANCE_PENALTY`` times
+   the clearance it loses below that, over ``clearance_m``, so the robot passes an obstacle with
+   ``clearance_m`` wherever the channel leaves room and, where it is already nearer (a narrow gap),
+   loses no more. Not applied while escaping (the start pose already inside the margin).
 
 Obstacles are ``ControlInput.obstacles`` (map-frame points, what the fusion policy's obstacle
 layer holds) or, when absent, the latest scan moved to the map frame through the LIDAR mount.
@@ -191,7 +191,7 @@ class DwaController(Controller):
         footprint_spacing: float = Field(0.06, gt=0, description="spacing of the outline points checked, m")
         safety_margin: float = Field(0.02, ge=0, description="clearance below this counts as a collision, m")
         clearance_m: float = Field(
-            0.10, ge=0, description="rollouts that come nearer than this to an obstacle within the horizon rank after "
+            0.0, ge=0, description="rollouts that come nearer than this to an obstacle within the horizon rank after "
             "every admissible one that keeps it (taken only where the channel leaves no room for it); 0: off, m",
         )
         clearance_cap: float = Field(0.4, gt=0, description="clearance beyond this costs nothing, m")
@@ -408,9 +408,11 @@ class DwaController(Controller):
             + c.speed_weight * speed
         )
         if c.clearance_m > 0 and not escape:
-            # measured to the obstacle points themselves (the field less the points' disc radius); graded, so
-            # that where no rollout keeps clearance_m (a narrow gap) the one that keeps most is preferred
-            short = np.clip((c.clearance_m - (min_clear + c.point_radius)) / c.clearance_m, 0.0, 1.0)
+            # measured to the obstacle points themselves (the field less the points' disc radius); graded by the
+            # clearance a rollout loses below clearance_m, or below what the body has now when that is less (a
+            # narrow gap): crawling keeps the clearance no better than driving on does
+            target = min(c.clearance_m, start_clear + c.point_radius)
+            short = np.clip((target - (min_clear + c.point_radius)) / c.clearance_m, 0.0, 1.0)
             cost = cost + CLEARANCE_PENALTY * short
         cost = np.where(admissible, cost, np.inf)
         best = int(np.argmin(cost)) if admissible.any() else -1

@@ -166,7 +166,7 @@ class NavigationConfig(PluginConfig):
         "the static map (an obstacle on the path stays new however long it has been mapped), m; default width/2 + 0.05",
     )
     clearance_m: float = Field(
-        0.10, ge=0, description="global paths keep this much more room from mapped obstacles than the planner's "
+        0.0, ge=0, description="global paths keep this much more room from mapped obstacles than the planner's "
         "inscribed radius: planned first on the map with its obstacles grown by it, on the map itself where that "
         "finds no path (a gap too narrow for it) or the goal lies within it; 0: off, m",
     )

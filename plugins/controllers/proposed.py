@@ -56,7 +56,7 @@ class ProposedFusion(NavigationPolicy):
             "(the default, the paper's wording): the straight segment to the local goal, DWA keeping its own margin"
         )
         clearance_horizon_s: float = Field(
-            1.0, ge=0, description="while tracking: a tracker command that would bring the body nearer than "
+            0.0, ge=0, description="while tracking: a tracker command that would bring the body nearer than "
             "clearance_m to an obstacle within this time hands the cycle to DWA on the same path (its rollouts keep "
             "clearance_m where there is room); 0: off, s",
         )

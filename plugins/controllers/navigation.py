@@ -167,8 +167,14 @@ class NavigationConfig(PluginConfig):
     )
     clearance_m: float = Field(
         0.0, ge=0, description="global paths keep this much more room from mapped obstacles than the planner's "
-        "inscribed radius: planned first on the map with its obstacles grown by it, on the map itself where that "
-        "finds no path (a gap too narrow for it) or the goal lies within it; 0: off, m",
+        "inscribed radius: planned on the map with its obstacles grown by it, on the map itself where that finds "
+        "no path or one more than clearance_detour_m longer (a gap too narrow for it) or the goal lies within it; "
+        "0: off, m",
+    )
+    clearance_detour_m: float = Field(
+        1.0, ge=0, description="with clearance_m: the path planned on the grown map is taken only while it is at "
+        "most this much longer than the path on the map itself (a longer one goes far round, through unknown "
+        "space or another way, because the gap is too narrow for clearance_m), m",
     )
     static_margin: float = Field(0.1, ge=0, description="points this near a static map obstacle are not new, m")
     confirm_hits: float = Field(1.5, gt=0, description="log-odds a new obstacle cell needs before it counts")
@@ -541,13 +547,19 @@ class NavigationPolicy(FusionPolicy, abc.ABC):
         self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D, *, goal_radius: float = 0.0
     ) -> tuple[PlanResult, Pose2D]:
         """:meth:`_plan_on` on ``grid`` with its occupied cells grown by ``clearance_m`` (to the goal itself,
-        no substitute), then, where that finds no path, on ``grid`` itself."""
+        no substitute) and on ``grid`` itself: the grown map's path where it found one no more than
+        ``clearance_detour_m`` longer than the other, else the path on ``grid``."""
+        plain, plain_target = self._plan_on(grid, start, goal, goal_radius=goal_radius)
         grown = grow_obstacles(grid, self.config.clearance_m)
-        if grown is not grid:
-            result, target = self._plan_on(grown, start, goal)
-            if result.found and result.path is not None and len(result.path) > 0:
-                return result, target
-        return self._plan_on(grid, start, goal, goal_radius=goal_radius)
+        if grown is grid:
+            return plain, plain_target
+        result, target = self._plan_on(grown, start, goal)
+        if not (result.found and result.path is not None and len(result.path) > 0):
+            return plain, plain_target
+        found_plain = plain.found and plain.path is not None and len(plain.path) > 0
+        if found_plain and plain.path is not None and result.path.length > plain.path.length + self.config.clearance_detour_m:
+            return plain, plain_target
+        return result, target
 
     def _plan_on(
         self, grid: OccupancyGrid, start: Pose2D, goal: Pose2D, *, goal_radius: float = 0.0

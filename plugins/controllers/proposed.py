@@ -146,8 +146,10 @@ class ProposedFusion(NavigationPolicy):
         ``rejoin_distance`` ahead, then the rest of the path, and that point's arc length; None to
         steer back at once. Steering back at once from a few centimetres off the path at the
         tracker's 0.4 m look-ahead is a sharp S-bend, ~h^2/0.4 m longer than the straight line; a
-        line to a point at distance L ahead adds only ~h^2 / 2L. The line keeps the guard's margin
-        from every obstacle point; where it does not, the point is brought nearer (down to 0.5 m)."""
+        line to a point at distance L ahead adds only ~h^2 / 2L. The line keeps the guard's margin, or
+        ``clearance_m`` where that is more, from every obstacle point (a line to a point beyond an obstacle
+        cuts the corner of the global path planned round it); where it does not, the point is brought
+        nearer (down to 0.5 m)."""
         distance = self.config.rejoin_distance
         cursor = self.global_cursor
         if distance <= 0 or cursor is None or self.global_path is None:
@@ -156,7 +158,7 @@ class ProposedFusion(NavigationPolicy):
         s0 = max(s_resume, cursor.project(pose.x, pose.y, update=False).s)
         obstacles = inputs.obstacles
         tree = cKDTree(obstacles) if obstacles is not None and len(obstacles) else None
-        keep = self.robot.width / 2 + self.config.stop_margin
+        keep = self.robot.width / 2 + max(self.config.stop_margin, self.config.clearance_m)
         while distance >= 0.5:
             s_join = min(s0 + distance, cursor.length)
             end = np.array(cursor.point_at(s_join))

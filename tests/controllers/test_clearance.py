@@ -13,6 +13,8 @@ import pytest
 from trenchbot.core.messages import OccupancyGrid, Pose2D
 from trenchbot.plugins.controllers.navigation import grow_obstacles
 
+from .scripted import nav_profile, run_mission
+from .test_fusion import APPEARS
 from .test_overhead_obstacles import _world, run_nav
 
 
@@ -39,17 +41,31 @@ def _box_world(tmp_path: Path, side: float, free: float) -> str:
 
 
 # The navigation's and DWA's clearance_m and the proposed policy's clearance_horizon_s are off by default (with
-# them, boxes in the loopback corridor, test_fusion, are never passed); these runs switch them on.
-# Against the left wall the pass misses clearance_m by 1.7 cm (0.083 m; 0.054 m without): the tracker, then
-# DWA, come back towards the global path at the box's far corner
+# DWA's and the horizon on, a box that slides onto the path in the loopback corridor, test_fusion, is never
+# passed: DWA stands still beside it); these runs switch them on
 CLEARANCE = ("controllers.dwa.params.clearance_m=0.1", "fusion.params.clearance_horizon_s=1.0",
              "fusion.params.clearance_m=0.1")
-@pytest.mark.parametrize(("side", "least"), [(-1.0, 0.10), pytest.param(1.0, 0.08, marks=pytest.mark.slow)])
-def test_a_box_leaving_room_is_passed_with_clearance_m(side: float, least: float, tmp_path: Path) -> None:
+
+
+@pytest.mark.parametrize("side", [-1.0, pytest.param(1.0, marks=pytest.mark.slow)])
+def test_a_box_leaving_room_is_passed_with_clearance_m(side: float, tmp_path: Path) -> None:
     summary = run_nav(_box_world(tmp_path, side, 0.6), 7.0, tmp_path / "run", *CLEARANCE)
     assert summary["navigation"]["success"] is True
     assert summary["collisions"] == 0
-    assert summary["min_clearance_m"] >= least  # ground truth, walls included
+    assert summary["min_clearance_m"] >= 0.10  # ground truth, walls included
+
+
+def test_clearance_m_takes_no_long_way_round_a_gap_too_narrow_for_it() -> None:
+    # a box that appears on the path leaves a gap the grown map closes: its plan goes round through the
+    # unknown space outside the corridor (45 m against 4.6 m); the plan on the map itself is taken instead
+    profile = nav_profile("proposed", goal=8.0, **APPEARS,
+                          extra={"fusion": {"type": "proposed", "params": {"goal": [8.0, 0.0], "clearance_m": 0.1}}})
+    _runtime, summary, truth = run_mission(profile)
+    nav = summary["navigation"]
+    assert nav["success"], nav
+    assert nav["replans"] >= 1  # the replan with the box in the map is the one that met the closed gap
+    assert truth["travelled"] < 8.5
+    assert truth["min_clearance"] > 0.0
 
 
 @pytest.mark.slow

@@ -417,7 +417,10 @@ def unknown_keys(data: Mapping[str, Any]) -> list[tuple[str, Any, str, str]]:
     """(section, key, key path, message) of every unknown key at the top level and in ``mission``, ``robot`` and
     ``logging``; the message lists the allowed keys and the closest one (did you mean)."""
     sections: list[tuple[str, Any, type[BaseModel]]] = [("", data, Profile)]
-    for name, model in (("mission", MissionSpec), ("robot", RobotSpec), ("logging", LoggingSpec)):
+    nested: tuple[tuple[str, type[BaseModel]], ...] = (
+        ("mission", MissionSpec), ("robot", RobotSpec), ("logging", LoggingSpec)
+    )
+    for name, model in nested:
         sections.append((name, data.get(name), model))
     found: list[tuple[str, Any, str, str]] = []
     for name, section, model in sections:

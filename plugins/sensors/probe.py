@@ -299,7 +299,8 @@ def serve_fake(kind: str, link: str | None, seconds: float, speedup: float, *, s
     def terminate(signum: int, frame: object) -> None:
         raise KeyboardInterrupt  # unwinds to the finally below, which removes the link
 
-    previous = {sig: signal.signal(sig, terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    # SIGINT too: a fake started in the background by a non-interactive shell inherits SIGINT ignored
+    previous = {sig: signal.signal(sig, terminate) for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)}
     written = 0
     try:
         fake.start()

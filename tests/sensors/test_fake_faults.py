@@ -129,7 +129,7 @@ def test_disconnect_closes_the_port_and_it_comes_back_under_the_link(fakes: list
         return False
 
     wait_for(gone)
-    assert not path.is_symlink()
+    wait_for(lambda: not path.is_symlink())  # the I/O thread removes the link after closing the pty
     enter(fake, clock, 7.0, None)
     wait_for(path.is_symlink)
     link = SerialLink(str(path), timeout=0.02)

@@ -45,7 +45,12 @@ from trenchbot.plugins.inspection.monitor import (
     thermal_celsius,
 )
 from trenchbot.plugins.inspection.record import RECORD_DIR
-from trenchbot.plugins.observers.rerun_serving import Flusher, LiveServer, normalise_bind, serve
+from trenchbot.plugins.observers.rerun_serving import (
+    Flusher,
+    LiveServer,
+    normalise_bind,
+    serve_or_record_only,
+)
 
 LEVEL_RGB = {"notice": (212, 160, 23), "warning": (224, 112, 0), "danger": (200, 0, 0)}
 JPEG_MIN_PIXELS = 64 * 64  # smaller images stay raw: a JPEG's headers outweigh them
@@ -169,17 +174,11 @@ class OperatorView(Observer):
             self.memory = self.rec.memory_recording()
         if self.config.serve:
             c = self.config
-            try:
-                self.live = serve(rr, who="operator view", bind=c.bind, grpc_port=c.grpc_port,
-                                  web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+            self.live = serve_or_record_only(rr, who="operator view", bind=c.bind, grpc_port=c.grpc_port,
+                                             web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+            if self.live is not None:
                 sinks.append(self.live.sink)
-                self.url = self.live.url
-                self.web_url = self.live.web.address if self.live.web is not None else None
-                self.context.log.info("operator view: %s (gRPC %s; `rerun --connect %s`)",
-                                      self.web_url or "no web viewer", self.url, self.url)
-            except Exception as exc:  # a busy port must not stop the mission
-                self.context.log.warning("operator view: cannot serve on %s: %s; recording only", c.bind, exc)
-                self.url = None
+                self.url, self.web_url = self.live.url, self.live.web_url
         if sinks:
             self.rec.set_sinks(*sinks)
         self.rec.send_blueprint(figure16_blueprint())

@@ -53,7 +53,12 @@ from trenchbot.core.messages import (
 )
 from trenchbot.core.messages import Path as PathMessage
 from trenchbot.core.plugin import PluginConfig
-from trenchbot.plugins.observers.rerun_serving import Flusher, LiveServer, normalise_bind, serve
+from trenchbot.plugins.observers.rerun_serving import (
+    Flusher,
+    LiveServer,
+    normalise_bind,
+    serve_or_record_only,
+)
 
 SOURCE_COLOURS = {
     ScanSource.NONE.value: (120, 120, 120),
@@ -121,16 +126,11 @@ class RerunRecorder(Observer):
         self.file = folder / c.path
         sinks: list[Any] = [rr.FileSink(str(self.file))]
         if c.serve:
-            try:
-                self.live = serve(rr, who="rerun recorder", bind=c.bind, grpc_port=c.grpc_port,
-                                  web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+            self.live = serve_or_record_only(rr, who="rerun recorder", bind=c.bind, grpc_port=c.grpc_port,
+                                             web_port=c.web_port if c.web_viewer else None, log=self.context.log)
+            if self.live is not None:
                 sinks.append(self.live.sink)
-                self.url = self.live.url
-                self.web_url = self.live.web.address if self.live.web is not None else None
-                self.context.log.info("rerun recorder: %s (gRPC %s; `rerun --connect %s`)",
-                                      self.web_url or "no web viewer", self.url, self.url)
-            except Exception as exc:  # a busy port must not stop the run
-                self.context.log.warning("rerun recorder: cannot serve on %s: %s; recording only", c.bind, exc)
+                self.url, self.web_url = self.live.url, self.live.web_url
         self.rec.set_sinks(*sinks)
         self.rec.log("map", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 

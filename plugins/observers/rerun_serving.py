@@ -145,6 +145,10 @@ class LiveServer:
     url: str
     web: WebViewer | None
 
+    @property
+    def web_url(self) -> str | None:
+        return self.web.address if self.web is not None else None
+
 
 def serve(rr: Any, *, who: str, bind: str, grpc_port: int, web_port: int | None, log: Any,
           memory_limit: str = "1GiB") -> LiveServer:
@@ -166,6 +170,18 @@ def serve(rr: Any, *, who: str, bind: str, grpc_port: int, web_port: int | None,
         except Exception as exc:
             log.warning("%s: web viewer not started: %s (connect with `rerun --connect %s`)", who, exc, url)
     return LiveServer(sink=sink, url=url, web=web)
+
+
+def serve_or_record_only(rr: Any, *, who: str, bind: str, grpc_port: int, web_port: int | None,
+                         log: Any) -> LiveServer | None:
+    """:func:`serve`, logging where to connect; ``None`` (a warning: the run records only) when it cannot."""
+    try:
+        live = serve(rr, who=who, bind=bind, grpc_port=grpc_port, web_port=web_port, log=log)
+    except Exception as exc:  # a busy port must not stop the run
+        log.warning("%s: cannot serve on %s: %s; recording only", who, bind, exc)
+        return None
+    log.info("%s: %s (gRPC %s; `rerun --connect %s`)", who, live.web_url or "no web viewer", live.url, live.url)
+    return live
 
 
 class Flusher:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from trenchbot.core import jsonout
 from trenchbot.core.errors import LogFormatError
 from trenchbot.core.fileio import atomic_open
 from trenchbot.core.messages import OccupancyGrid
@@ -40,22 +41,6 @@ RECORD_DIR = "inspection"
 RECORD_FILE = "record.jsonl"
 MAP_FILE = "map.npz"
 FRAMES_DIR = "frames"
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe: NaN/inf -> None, numpy scalars -> Python."""
-    if isinstance(value, float | np.floating):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if hasattr(value, "value") and isinstance(value.value, str):  # enums
-        return value.value
-    return value
 
 
 class RecordWriter:
@@ -74,7 +59,7 @@ class RecordWriter:
         self.lines = 0
 
     def write(self, line_type: str, t: float, **fields: Any) -> None:
-        line = json.dumps(_clean({"type": line_type, "t": t, **fields}), separators=(",", ":"), allow_nan=False)
+        line = jsonout.dumps({"type": line_type, "t": t, **fields}, separators=(",", ":"))
         with self._lock:
             if self._file is None:
                 return
